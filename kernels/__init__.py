@@ -1,0 +1,68 @@
+"""kernels: pure JAX models, control laws, descriptors and integrators (no I/O).
+
+Importing this package enables float64 in JAX (the project's default precision).
+"""
+
+import jax
+
+jax.config.update("jax_enable_x64", True)
+
+from ._averaged import (  # noqa: E402
+    LinearCoefficients,
+    envelope_rhs,
+    epd_rhs,
+    fast_phase_rate,
+    inphase_damping_threshold,
+    linearized_coefficients,
+    linearized_rhs,
+)
+from ._control import COILS, LAWS, Controller, Gains  # noqa: E402
+from ._descriptors import (  # noqa: E402
+    EnergyMatrix,
+    energy_matrix,
+    envelope_from_epd,
+    envelope_from_state,
+    epd_from_envelope,
+    epq_from_energy_matrix,
+    epq_from_envelope,
+    epq_from_state,
+    phase_shift,
+    state_from_epd,
+)
+from ._full import full_forces, full_rhs, smooth_sgn  # noqa: E402
+from ._integrate import (  # noqa: E402
+    METRIC_NAMES,
+    STATUS_MEANINGS,
+    Status,
+    Thresholds,
+    closed_loop,
+    integrate_metrics,
+    integrate_trajectory,
+    n_steps_for,
+)
+from ._magnetic import bessel_gain, magnetic_potential, magnetic_torque  # noqa: E402
+from ._models import ENVELOPE, EPD, EPD_PRINTED, FULL, MODELS, Model  # noqa: E402
+from ._params import PRESETS, RIG_FIELDS, ModelParams, RigParams, model_params  # noqa: E402
+from ._rk import RK4, ButcherTableau, rk_step  # noqa: E402
+from ._stability import (  # noqa: E402
+    EQUILIBRIUM_NAMES,
+    MAXIMUM,
+    MINIMUM,
+    SADDLE,
+    classify_equilibrium,
+    eigenfrequencies_squared,
+)
+
+__all__ = [
+    "COILS", "ENVELOPE", "EPD", "EPD_PRINTED", "EQUILIBRIUM_NAMES", "FULL", "LAWS", "MAXIMUM",
+    "METRIC_NAMES", "MINIMUM", "MODELS", "PRESETS", "RIG_FIELDS", "RK4", "SADDLE",
+    "STATUS_MEANINGS", "ButcherTableau", "Controller", "EnergyMatrix", "Gains",
+    "LinearCoefficients", "Model", "ModelParams", "RigParams", "Status", "Thresholds",
+    "bessel_gain", "classify_equilibrium", "closed_loop", "eigenfrequencies_squared",
+    "energy_matrix", "envelope_from_epd", "envelope_from_state", "envelope_rhs",
+    "epd_from_envelope", "epd_rhs", "epq_from_energy_matrix", "epq_from_envelope",
+    "epq_from_state", "fast_phase_rate", "full_forces", "full_rhs", "inphase_damping_threshold",
+    "integrate_metrics", "integrate_trajectory", "linearized_coefficients", "linearized_rhs",
+    "magnetic_potential", "magnetic_torque", "model_params", "n_steps_for", "phase_shift",
+    "rk_step", "smooth_sgn", "state_from_epd",
+]

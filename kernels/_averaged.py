@@ -1,0 +1,176 @@
+"""Leading-order averaged models: (17)-(18) in (E, P, Delta), the same averaging written in
+complex envelopes (regular through localization), and the linearizations (20)-(21).
+
+Every term is derived in docs/averaging.md. In short: with z_j = Omega phi_j + i v_j and the
+envelope w_j = z_j exp(i Omega t) = A_j exp(-i psi_j), (6) gives exactly
+dw_j/dt = -i f_j exp(i Omega t); averaging over the fast phase (16) gives
+
+  dw_j/dt = -(4 Omega zeta_j / pi) w_j/|w_j|                 (dry friction)
+            - (Omega alpha + i Omega beta / 2) (w_j - w_k)   (spring damping, coupling)
+            + i |w_j|^2 w_j / (16 Omega)                     (cubic gravity term)
+            + i (kmag i_j / Omega) G(z_j) w_j,               (magnetic torque (3))
+
+z_j = |w_j|^2 / (2 b Omega^2) = lambda_j / (2 b), G(z) = e^-z [I0(z) - I1(z)], kmag = a/(b J).
+E = (|w1|^2 + |w2|^2)/2, P = (|w1|^2 - |w2|^2)/(2E), Delta = psi2 - psi1.
+
+Erratum of (17): the friction term of dP/dt is (4/pi)(Omega^4/E^2)(...), not Omega^2/E^2
+(zeta is in 1/s, lambda in rad^2, E in rad^2/s^2: only Omega^4 gives 1/s). The printed form is
+kept behind ``printed=True`` so that tests can show the difference.
+Erratum of (20)-(21): the Bessel functions are I0 and I1 (not "n = 1, 2") at E/(2 b Omega^2);
+the undefined nu of the sentence after (21) is alpha; and the magnetic (i1 + i2) term of the
+P coefficient in (21) has the opposite sign to (20) (it comes from dDelta/dt exactly like the
+E/8 term, whose sign (21) does flip).
+"""
+
+from __future__ import annotations
+
+from typing import NamedTuple
+
+import jax.numpy as jnp
+from jax import Array
+
+from ._magnetic import bessel_gain
+from ._params import ModelParams
+
+_FOUR_OVER_PI = 4.0 / jnp.pi
+
+
+def epd_rhs(t, y: Array, p: ModelParams, i1, i2, *, printed: bool = False, gain=bessel_gain):
+    """d(E, P, Delta)/dt of the averaged model (17), corrected (see module docstring).
+
+    E in rad^2/s^2, P unitless, Delta in rad. Singular at P = +-1 (sqrt(1 - P^2) -> 0).
+    lambda_1 = E (1 + P)/Omega^2, lambda_2 = E (1 - P)/Omega^2 (rad^2).
+    ``printed=True`` uses the printed Omega^2/E^2 factor of the friction term of dP/dt.
+    """
+    E, P, Delta = y[0], y[1], y[2]
+    W = p.Omega
+    W2 = W * W
+    lam1 = E * (1.0 + P) / W2
+    lam2 = E * (1.0 - P) / W2
+    r1 = jnp.sqrt(jnp.maximum(lam1, 0.0))
+    r2 = jnp.sqrt(jnp.maximum(lam2, 0.0))
+    s = jnp.sqrt(jnp.maximum(1.0 - P * P, 0.0))
+    cD, sD = jnp.cos(Delta), jnp.sin(Delta)
+    dE = -2.0 * p.alpha * W * E * (1.0 - s * cD) - _FOUR_OVER_PI * W2 * (p.zeta1 * r1 + p.zeta2 * r2)
+    fric_factor = W2 / (E * E) if printed else W2 * W2 / (E * E)
+    dP = W * s * (p.beta * sD - 2.0 * p.alpha * P * cD) - _FOUR_OVER_PI * fric_factor * (
+        p.zeta1 * lam2 * r1 - p.zeta2 * lam1 * r2
+    )
+    G1 = gain(lam1 / (2.0 * p.b))
+    G2 = gain(lam2 / (2.0 * p.b))
+    dDelta = (
+        E * P / (8.0 * W)
+        - (W / s) * (p.beta * P * cD + 2.0 * p.alpha * sD)
+        + (p.kmag / W) * (i1 * G1 - i2 * G2)
+    )
+    return jnp.stack([dE, dP, dDelta])
+
+
+def fast_phase_rate(y: Array, p: ModelParams, i1, *, gain=bessel_gain) -> Array:
+    """d delta/dt of (18), rad/s: the carrier frequency of pendulum 1."""
+    E, P, Delta = y[0], y[1], y[2]
+    W = p.Omega
+    lam1 = E * (1.0 + P) / (W * W)
+    lam2 = E * (1.0 - P) / (W * W)
+    ratio = jnp.sqrt(lam2 / lam1)
+    return (
+        W
+        * (
+            1.0
+            + 0.5 * p.beta
+            - lam1 / 16.0
+            - 0.5 * ratio * (p.beta * jnp.cos(Delta) - 2.0 * p.alpha * jnp.sin(Delta))
+        )
+        - (p.kmag / W) * i1 * gain(lam1 / (2.0 * p.b))
+    )
+
+
+def envelope_rhs(t, w: Array, p: ModelParams, i1, i2, *, gain=bessel_gain) -> Array:
+    """dw/dt of the averaged model in complex envelopes (module docstring), 4 reals on axis 0.
+
+    w = (Re w1, Im w1, Re w2, Im w2) in rad/s. The dry-friction direction w/|w| is smoothed to
+    w/sqrt(|w|^2 + friction_eps^2), the average of the smooth sgn for |w| >> friction_eps.
+    """
+    x1, y1, x2, y2 = w[0], w[1], w[2], w[3]
+    W = p.Omega
+    eps2 = p.friction_eps * p.friction_eps
+    n1 = x1 * x1 + y1 * y1
+    n2 = x2 * x2 + y2 * y2
+    g1 = _FOUR_OVER_PI * W * p.zeta1 / jnp.sqrt(n1 + eps2)
+    g2 = _FOUR_OVER_PI * W * p.zeta2 / jnp.sqrt(n2 + eps2)
+    inv_2bW2 = 1.0 / (2.0 * p.b * W * W)
+    om1 = n1 / (16.0 * W) + (p.kmag / W) * i1 * gain(n1 * inv_2bW2)
+    om2 = n2 / (16.0 * W) + (p.kmag / W) * i2 * gain(n2 * inv_2bW2)
+    ka = W * p.alpha
+    kb = 0.5 * W * p.beta
+    dx, dy = x1 - x2, y1 - y2
+    return jnp.stack(
+        [
+            -g1 * x1 - om1 * y1 - ka * dx + kb * dy,
+            -g1 * y1 + om1 * x1 - ka * dy - kb * dx,
+            -g2 * x2 - om2 * y2 + ka * dx - kb * dy,
+            -g2 * y2 + om2 * x2 + ka * dy + kb * dx,
+        ]
+    )
+
+
+class LinearCoefficients(NamedTuple):
+    """P'' + damping P' + stiffness P = forcing (E and currents frozen)."""
+
+    damping: Array
+    stiffness: Array
+    forcing: Array
+
+
+def linearized_coefficients(E, p: ModelParams, i1, i2, mode: str) -> LinearCoefficients:
+    """Coefficients of (20) (mode="antiphase", Delta near pi) or (21) (mode="inphase").
+
+    (20): P'' - 2 Omega (2 alpha + Z) P' + {Omega^2 [beta^2 + 4 alpha (alpha + Z)] + beta E/8
+          + K (i1 + i2)} P = 8 alpha Omega^2 (zeta1 - zeta2)/(pi sqrt E) - (a beta/(J b)) G0 (i1 - i2)
+    (21): P'' + 2 Omega (2 alpha - Z) P' + {Omega^2 [beta^2 + 4 alpha (alpha - Z)] - beta E/8
+          - K (i1 + i2)} P = -8 alpha Omega^2 (zeta1 - zeta2)/(pi sqrt E) + (a beta/(J b)) G0 (i1 - i2)
+    with Z = (zeta1 + zeta2)/(pi sqrt E), z = E/(2 b Omega^2), G0 = e^-z (I0 - I1) and
+    K = (a beta/(J b^2 Omega^2)) e^-z [(b Omega^2 + E) I1 - E I0] (sign of K in (21) corrected).
+    """
+    from jax.scipy.special import i0e, i1e
+
+    W = p.Omega
+    W2 = W * W
+    sqE = jnp.sqrt(E)
+    Z = (p.zeta1 + p.zeta2) / (jnp.pi * sqE)
+    z = E / (2.0 * p.b * W2)
+    e_i0, e_i1 = i0e(z), i1e(z)
+    G0 = e_i0 - e_i1
+    # a beta / (J b) = kmag beta; a beta / (J b^2 Omega^2) = kmag beta / (b Omega^2)
+    K = p.kmag * p.beta / (p.b * W2) * ((p.b * W2 + E) * e_i1 - E * e_i0)
+    fric = 8.0 * p.alpha * W2 * (p.zeta1 - p.zeta2) / (jnp.pi * sqE)
+    mag = p.kmag * p.beta * G0 * (i1 - i2)
+    if mode == "antiphase":
+        return LinearCoefficients(
+            damping=-2.0 * W * (2.0 * p.alpha + Z),
+            stiffness=W2 * (p.beta**2 + 4.0 * p.alpha * (p.alpha + Z))
+            + p.beta * E / 8.0
+            + K * (i1 + i2),
+            forcing=fric - mag,
+        )
+    if mode == "inphase":
+        return LinearCoefficients(
+            damping=2.0 * W * (2.0 * p.alpha - Z),
+            stiffness=W2 * (p.beta**2 + 4.0 * p.alpha * (p.alpha - Z))
+            - p.beta * E / 8.0
+            - K * (i1 + i2),
+            forcing=-fric + mag,
+        )
+    raise ValueError(f"mode must be 'antiphase' or 'inphase', got {mode!r}")
+
+
+def linearized_rhs(t, y: Array, E, p: ModelParams, i1, i2, mode: str) -> Array:
+    """d(P, dP/dt)/dt of (20) or (21) as a first-order system, E and currents given."""
+    c = linearized_coefficients(E, p, i1, i2, mode)
+    P, dP = y[0], y[1]
+    return jnp.stack([dP, c.forcing - c.damping * dP - c.stiffness * P])
+
+
+def inphase_damping_threshold(p: ModelParams) -> Array:
+    """sqrt(E) above which the damping of (21) is positive: (zeta1 + zeta2)/(2 alpha pi)."""
+    return (p.zeta1 + p.zeta2) / (2.0 * p.alpha * jnp.pi)

@@ -1,0 +1,363 @@
+"""Batched fixed-step integration that streams the success metrics (SPEC section 3).
+
+A batch is a state array of shape (n_state, B) plus parameters and gains broadcastable to (B,).
+Every trajectory advances on the same time grid t_n = n dt; a trajectory whose verdict is
+decided (energy floor, hold lost, a status code) is frozen and costs no further work once the
+batch is compacted (``integrate_metrics`` with ``early_exit=True``). No trajectory is stored.
+The per-step arithmetic of a trajectory never looks at any other trajectory, so its metrics
+are independent of the batch it shares and of how that batch is compacted.
+"""
+
+from __future__ import annotations
+
+from enum import IntEnum
+from functools import partial
+from typing import NamedTuple
+
+import jax
+import jax.numpy as jnp
+import numpy as np
+
+from ._control import Controller, Gains
+from ._models import Model
+from ._params import ModelParams
+from ._rk import RK4, rk_step
+
+
+class Status(IntEnum):
+    """Per-trajectory status codes (the ``status`` metric)."""
+
+    OK = 0
+    NONFINITE = 1
+    INVALID = 2
+    SINGULAR = 3
+
+    @property
+    def meaning(self) -> str:
+        return STATUS_MEANINGS[self]
+
+
+STATUS_MEANINGS = {
+    Status.OK: "ok",
+    Status.NONFINITE: "non_finite_state",
+    Status.INVALID: "left_model_validity",
+    Status.SINGULAR: "frozen_at_singular_boundary",
+}
+
+
+class Thresholds(NamedTuple):
+    """Success and validity thresholds (SPEC section 3); floats or batch arrays."""
+
+    s_reach: float = 0.9
+    s_hold: float = 0.5
+    e_floor: float = 0.01
+    phi_max: float = 1.2
+    p_singular: float = 0.999
+
+
+METRIC_NAMES = (
+    "t_reach", "held", "success", "E_reach", "P_min", "P_max", "P_end", "E_end",
+    "i_peak", "coil_energy", "t_stop", "status",
+)
+
+
+class _Carry(NamedTuple):
+    y: jax.Array
+    active: jax.Array
+    status: jax.Array
+    reached: jax.Array
+    lost: jax.Array
+    t_reach: jax.Array
+    E_reach: jax.Array
+    P_min: jax.Array
+    P_max: jax.Array
+    P_end: jax.Array
+    E_end: jax.Array
+    i_peak: jax.Array
+    coil_energy: jax.Array
+    t_stop: jax.Array
+    s_prev: jax.Array
+    E_prev: jax.Array
+    I2_prev: jax.Array
+    E0: jax.Array
+
+
+def closed_loop(model: Model, controller: Controller, p: ModelParams, g: Gains):
+    """f(t, y): the model's vector field with the currents of the controller, eq. (6)/(17)."""
+
+    def f(t, y):
+        E, P, Q = model.observe(y, p)
+        i1, i2 = controller.currents(t, E, P, Q, g)
+        return model.rhs(t, y, p, i1, i2)
+
+    return f
+
+
+def _init_carry(model, controller, y0, p, g, th) -> _Carry:
+    E, P, Q = model.observe(y0, p)
+    i1, i2 = controller.currents(0.0, E, P, Q, g)
+    s = controller.sign * P
+    finite = jnp.all(jnp.isfinite(y0), axis=0) & jnp.isfinite(E) & jnp.isfinite(P) & (E > 0)
+    valid = model.amplitude(y0, p) <= th.phi_max
+    singular = (jnp.abs(P) >= th.p_singular) if model.singular else jnp.zeros_like(finite)
+    status = jnp.where(
+        ~finite, Status.NONFINITE, jnp.where(~valid, Status.INVALID, jnp.where(singular, 3, 0))
+    ).astype(jnp.int32)
+    reached = finite & valid & (s >= th.s_reach)
+    nan = jnp.full_like(E, jnp.nan)
+    zero = jnp.zeros_like(E)
+    return _Carry(
+        y=y0,
+        active=status == 0,
+        status=status,
+        reached=reached,
+        lost=jnp.zeros_like(reached),
+        t_reach=jnp.where(reached, zero, nan),
+        E_reach=jnp.where(reached, zero + 1.0, nan),
+        P_min=P,
+        P_max=P,
+        P_end=P,
+        E_end=E,
+        i_peak=jnp.maximum(jnp.abs(i1), jnp.abs(i2)),
+        coil_energy=zero,
+        t_stop=zero,
+        s_prev=s,
+        E_prev=E,
+        I2_prev=i1 * i1 + i2 * i2,
+        E0=E,
+    )
+
+
+def _step(model: Model, controller: Controller, dt: float, p, g, th, n, c: _Carry) -> _Carry:
+    """Advance every trajectory of the batch by one RK4 step and update its metrics."""
+    f = closed_loop(model, controller, p, g)
+    t = jnp.asarray(n, c.y.dtype) * dt
+    y_new = rk_step(f, t, c.y, dt, RK4)
+    t_new = t + dt
+    E, P, Q = model.observe(y_new, p)
+    i1, i2 = controller.currents(t_new, E, P, Q, g)
+    s = controller.sign * P
+    finite = jnp.all(jnp.isfinite(y_new), axis=0) & jnp.isfinite(E) & jnp.isfinite(P)
+    valid = model.amplitude(y_new, p) <= th.phi_max
+    take = c.active & finite & valid
+    if model.singular:
+        singular = take & (jnp.abs(P) >= th.p_singular)
+    else:
+        singular = jnp.zeros_like(take)
+    new_reach = take & ~c.reached & (s >= th.s_reach)
+    frac = jnp.clip((th.s_reach - c.s_prev) / (s - c.s_prev), 0.0, 1.0)
+    t_reach = jnp.where(new_reach, t + frac * dt, c.t_reach)
+    E_reach = jnp.where(new_reach, (c.E_prev + frac * (E - c.E_prev)) / c.E0, c.E_reach)
+    reached = c.reached | new_reach
+    lost_now = take & reached & (s < th.s_hold)
+    I2 = i1 * i1 + i2 * i2
+    floor = take & (E < th.e_floor * c.E0)
+    status = jnp.where(
+        c.active & ~finite,
+        Status.NONFINITE,
+        jnp.where(c.active & ~valid, Status.INVALID, jnp.where(singular, Status.SINGULAR, c.status)),
+    ).astype(c.status.dtype)
+    stop = ~take | floor | lost_now | singular
+    return _Carry(
+        y=jnp.where(take, y_new, c.y),
+        active=c.active & ~stop,
+        status=status,
+        reached=reached,
+        lost=c.lost | lost_now,
+        t_reach=t_reach,
+        E_reach=E_reach,
+        P_min=jnp.where(take, jnp.minimum(c.P_min, P), c.P_min),
+        P_max=jnp.where(take, jnp.maximum(c.P_max, P), c.P_max),
+        P_end=jnp.where(take, P, c.P_end),
+        E_end=jnp.where(take, E, c.E_end),
+        i_peak=jnp.where(take, jnp.maximum(c.i_peak, jnp.maximum(jnp.abs(i1), jnp.abs(i2))), c.i_peak),
+        coil_energy=jnp.where(take, c.coil_energy + (0.5 * dt) * p.R * (c.I2_prev + I2), c.coil_energy),
+        t_stop=jnp.where(take, t_new, c.t_stop),
+        s_prev=jnp.where(take, s, c.s_prev),
+        E_prev=jnp.where(take, E, c.E_prev),
+        I2_prev=jnp.where(take, I2, c.I2_prev),
+        E0=c.E0,
+    )
+
+
+@partial(jax.jit, static_argnames=("model", "controller", "dt"))
+def _init(model, controller, dt, y0, p, g, th):
+    return _init_carry(model, controller, y0, p, g, th)
+
+
+@partial(jax.jit, static_argnames=("model", "controller", "dt"), donate_argnums=(6,))
+def _advance(model, controller, dt, p, g, th, carry, n_start, n_stop):
+    """Steps n_start..n_stop-1, leaving the loop as soon as no trajectory is active."""
+
+    def cond(state):
+        n, c = state
+        return (n < n_stop) & jnp.any(c.active)
+
+    def body(state):
+        n, c = state
+        return n + 1, _step(model, controller, dt, p, g, th, n, c)
+
+    n, carry = jax.lax.while_loop(cond, body, (n_start, carry))
+    return carry
+
+
+@partial(jax.jit, static_argnames=("model", "controller", "dt", "n_steps"))
+def _advance_all(model, controller, dt, n_steps, p, g, th, carry):
+    """All n_steps steps for every trajectory, no early exit (the reference path)."""
+
+    def body(n, c):
+        return _step(model, controller, dt, p, g, th, n, c)
+
+    return jax.lax.fori_loop(0, n_steps, body, carry)
+
+
+def _finish(c: _Carry) -> dict[str, np.ndarray]:
+    ok = (c.status == Status.OK) | (c.status == Status.SINGULAR)
+    held = c.reached & ~c.lost & ok
+    out = {
+        "t_reach": c.t_reach,
+        "held": held,
+        "success": held,
+        "E_reach": c.E_reach,
+        "P_min": c.P_min,
+        "P_max": c.P_max,
+        "P_end": c.P_end,
+        "E_end": c.E_end,
+        "i_peak": c.i_peak,
+        "coil_energy": c.coil_energy,
+        "t_stop": c.t_stop,
+        "status": c.status.astype(jnp.uint8),
+    }
+    return {k: np.asarray(v) for k, v in out.items()}
+
+
+def n_steps_for(dt: float, t_end: float) -> int:
+    """Number of RK steps to t_end; t_end must be a whole number of steps (to 1e-9)."""
+    n = round(t_end / dt)
+    if n < 1 or abs(n * dt - t_end) > 1e-9 * max(1.0, t_end):
+        raise ValueError(f"t_end = {t_end} must be a positive whole multiple of dt = {dt}")
+    return n
+
+
+def _broadcast_tree(tree, B: int, dtype):
+    return jax.tree_util.tree_map(lambda v: jnp.broadcast_to(jnp.asarray(v, dtype), (B,)), tree)
+
+
+def integrate_metrics(
+    model: Model,
+    controller: Controller,
+    y0,
+    params: ModelParams,
+    gains: Gains,
+    *,
+    dt: float,
+    t_end: float,
+    thresholds: Thresholds = Thresholds(),
+    early_exit: bool = True,
+    segment_steps: int = 500,
+    min_bucket: int = 16,
+) -> dict[str, np.ndarray]:
+    """integrate_metrics(model, controller, y0, params, gains, *, dt, t_end, ...) -> metrics.
+
+    y0: (n_state, B) initial states; params, gains, thresholds: fields broadcastable to (B,).
+    Returns a dict of numpy arrays of shape (B,) named as METRIC_NAMES. With
+    ``early_exit`` the batch is advanced in segments of ``segment_steps`` steps, each leaving
+    as soon as no trajectory is active, and compacted to the still-active trajectories (padded
+    to a power of two, at least ``min_bucket``) whenever they fill half of it or less.
+    """
+    y0 = jnp.asarray(y0)
+    dtype = y0.dtype
+    if y0.ndim != 2 or y0.shape[0] != model.n_state:
+        raise ValueError(f"y0 must have shape ({model.n_state}, B), got {y0.shape}")
+    B = y0.shape[1]
+    n_steps = n_steps_for(dt, t_end)
+    p = _broadcast_tree(params, B, dtype)
+    g = _broadcast_tree(gains, B, dtype)
+    th = _broadcast_tree(thresholds, B, dtype)
+    carry = _init(model, controller, dt, y0, p, g, th)
+    if not early_exit:
+        return _finish(_advance_all(model, controller, dt, n_steps, p, g, th, carry))
+
+    trees = (p, g, th, carry)
+    index = np.arange(B)  # original position of each slot of the current (compacted) batch
+    final = jax.tree_util.tree_map(np.array, carry)  # filled slot by slot at the end
+    n = 0
+    while n < n_steps:
+        n_stop = min(n + segment_steps, n_steps)
+        p, g, th, carry = trees
+        carry = _advance(model, controller, dt, p, g, th, carry, jnp.int32(n), jnp.int32(n_stop))
+        trees = (p, g, th, carry)
+        n = n_stop
+        active = np.asarray(carry.active)
+        n_active = int(active.sum())
+        if n_active == 0:
+            break
+        size = len(index)
+        if n_active <= size // 2 and size > min_bucket:
+            new_size = max(min_bucket, 1 << (n_active - 1).bit_length())
+            keep = np.flatnonzero(active)
+            done = np.flatnonzero(~active)
+            _scatter(final, carry, index, done)
+            pad = np.full(new_size - n_active, keep[0])
+            take = np.concatenate([keep, pad])
+            trees = jax.tree_util.tree_map(lambda v: v[..., take], trees)
+            pc = trees[3]
+            mask = np.zeros(new_size, bool)
+            mask[:n_active] = True
+            trees = (*trees[:3], pc._replace(active=pc.active & jnp.asarray(mask)))
+            index = np.concatenate([index[keep], np.full(new_size - n_active, -1)])
+    carry = trees[3]
+    _scatter(final, carry, index, np.flatnonzero(index >= 0))
+    return _finish(_Carry(*final))
+
+
+def _scatter(final: _Carry, carry: _Carry, index: np.ndarray, slots: np.ndarray) -> None:
+    """Copy the slots of the current batch into their original positions of ``final``."""
+    if len(slots) == 0:
+        return
+    dest = index[slots]
+    for f_arr, c_arr in zip(final, carry, strict=True):
+        f_arr[..., dest] = np.asarray(c_arr)[..., slots]
+
+
+@partial(jax.jit, static_argnames=("model", "controller", "dt", "save_every", "n_saves"))
+def _trajectory(model, controller, dt, save_every, n_saves, y0, p, g):
+    f = closed_loop(model, controller, p, g)
+
+    def inner(k, carry):
+        n, y = carry
+        return n + 1, rk_step(f, jnp.asarray(n, y.dtype) * dt, y, dt, RK4)
+
+    def outer(carry, _):
+        carry = jax.lax.fori_loop(0, save_every, inner, carry)
+        return carry, carry[1]
+
+    _, ys = jax.lax.scan(outer, (jnp.int32(0), y0), None, length=n_saves)
+    return jnp.concatenate([y0[None], ys], axis=0)
+
+
+def integrate_trajectory(
+    model: Model,
+    controller: Controller,
+    y0,
+    params: ModelParams,
+    gains: Gains,
+    *,
+    dt: float,
+    t_end: float,
+    save_dt: float,
+) -> tuple[np.ndarray, np.ndarray]:
+    """integrate_trajectory(...) -> (t, y): one trajectory saved every save_dt (s).
+
+    y0: (n_state,) initial state. Returns t of shape (T,) and y of shape (T, n_state), with
+    T = t_end/save_dt + 1; the same RK4 steps as ``integrate_metrics``, never stopped early.
+    """
+    y0 = jnp.asarray(y0)
+    n_steps = n_steps_for(dt, t_end)
+    save_every = n_steps_for(dt, save_dt)
+    if n_steps % save_every:
+        raise ValueError(f"t_end = {t_end} must be a whole multiple of save_dt = {save_dt}")
+    n_saves = n_steps // save_every
+    ys = _trajectory(model, controller, dt, save_every, n_saves, y0, params, gains)
+    t = np.arange(n_saves + 1) * (save_every * dt)
+    return t, np.asarray(ys)

@@ -1,0 +1,94 @@
+"""Rig parameters: Table 2 presets and the derived quantities (8).
+
+Units follow the paper: angles in rad, time in s, torques in N m, currents in A.
+The derived ``zeta1``, ``zeta2`` and ``alpha`` are called unitless in the paper; by (8) they
+carry 1/s (c/(J Omega) with c in N m is rad/s^2 over rad/s): we keep the paper's values and
+state that unit honestly.
+"""
+
+from __future__ import annotations
+
+from typing import NamedTuple
+
+import jax.numpy as jnp
+from jax import Array
+
+ArrayLike = Array | float
+
+
+class RigParams(NamedTuple):
+    """Table 2 values (plus the coil of Table 1). Fields may be floats or batch arrays.
+
+    a: magnetic potential strength (2), N m rad / A; b: its width (2), rad^2;
+    c1, c2: Coulomb friction torques, N m; ce: coupling-spring damping, N m s / rad;
+    ke: coupling stiffness, N m / rad; J: moment of inertia, kg m^2; mgs: gravity torque, N m;
+    R: coil resistance, ohm; L: coil inductance, H (Table 1).
+    """
+
+    a: ArrayLike
+    b: ArrayLike
+    c1: ArrayLike
+    c2: ArrayLike
+    ce: ArrayLike
+    ke: ArrayLike
+    J: ArrayLike
+    mgs: ArrayLike
+    R: ArrayLike = 10.9
+    L: ArrayLike = 22e-3
+
+
+#: Table 2 of the paper, "Large magnets" and "Small magnets" columns.
+PRESETS: dict[str, RigParams] = {
+    "large": RigParams(
+        a=8.036e-3, b=30.810e-3, c1=2.500e-4, c2=1.600e-4, ce=9.615e-6, ke=3.999e-3,
+        J=6.787e-4, mgs=5.840e-2,
+    ),
+    "small": RigParams(
+        a=3.635e-3, b=43.366e-3, c1=3.114e-4, c2=2.705e-4, ce=9.615e-6, ke=3.999e-3,
+        J=5.675e-4, mgs=5.018e-2,
+    ),
+}
+
+#: Names of RigParams fields a config may override.
+RIG_FIELDS: tuple[str, ...] = RigParams._fields
+
+
+class ModelParams(NamedTuple):
+    """What the vector fields need: the derived parameters (8) plus the magnetic and friction
+    constants. Every field is a float or an array broadcastable to the batch.
+
+    Omega: linear pendulum frequency sqrt(mgs/J), rad/s; beta: ke/mgs (unitless);
+    zeta1, zeta2: c_j/(2 J Omega), 1/s; alpha: ce/(2 J Omega) (unitless);
+    kmag: a/(b J), 1/(s^2 A), the magnetic stiffness per unit current of (4);
+    b: rad^2; friction_eps: width of the smooth sgn, rad/s; R: coil resistance, ohm.
+    """
+
+    Omega: ArrayLike
+    beta: ArrayLike
+    zeta1: ArrayLike
+    zeta2: ArrayLike
+    alpha: ArrayLike
+    kmag: ArrayLike
+    b: ArrayLike
+    friction_eps: ArrayLike
+    R: ArrayLike
+
+
+def model_params(rig: RigParams, friction_eps: ArrayLike = 1e-3) -> ModelParams:
+    """model_params(rig, friction_eps) -> ModelParams: the derived parameters (8).
+
+    Omega = sqrt(mgs/J), beta = ke/mgs, zeta_j = c_j/(2 J Omega), alpha = ce/(2 J Omega).
+    """
+    Omega = jnp.sqrt(jnp.asarray(rig.mgs) / rig.J)
+    two_J_Omega = 2.0 * rig.J * Omega
+    return ModelParams(
+        Omega=Omega,
+        beta=jnp.asarray(rig.ke) / rig.mgs,
+        zeta1=rig.c1 / two_J_Omega,
+        zeta2=rig.c2 / two_J_Omega,
+        alpha=rig.ce / two_J_Omega,
+        kmag=jnp.asarray(rig.a) / (rig.b * rig.J),
+        b=jnp.asarray(rig.b),
+        friction_eps=jnp.asarray(friction_eps),
+        R=jnp.asarray(rig.R),
+    )

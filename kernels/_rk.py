@@ -1,0 +1,54 @@
+"""Explicit Runge-Kutta schemes as data (Butcher tableaux) and one generic step."""
+
+from __future__ import annotations
+
+from collections.abc import Callable
+from dataclasses import dataclass
+
+import numpy as np
+
+
+@dataclass(frozen=True)
+class ButcherTableau:
+    """Explicit tableau: a strictly lower triangular, sum(b) = 1, c_i = sum_j a_ij."""
+
+    a: tuple[tuple[float, ...], ...]
+    b: tuple[float, ...]
+    c: tuple[float, ...]
+    order: int
+
+    def __post_init__(self):
+        s = len(self.b)
+        a = np.zeros((s, s))
+        for i, row in enumerate(self.a):
+            a[i, : len(row)] = row
+        if np.any(np.triu(a) != 0.0):
+            raise ValueError("explicit tableau: a must be strictly lower triangular")
+        if not np.isclose(sum(self.b), 1.0):
+            raise ValueError(f"consistency: sum(b) must be 1, got {sum(self.b)}")
+        if not np.allclose(a.sum(axis=1), self.c):
+            raise ValueError("row-sum condition c_i = sum_j a_ij violated")
+
+
+RK4 = ButcherTableau(
+    a=((), (0.5,), (0.0, 0.5), (0.0, 0.0, 1.0)),
+    b=(1 / 6, 1 / 3, 1 / 3, 1 / 6),
+    c=(0.0, 0.5, 0.5, 1.0),
+    order=4,
+)
+
+
+def rk_step(f: Callable, t, y, dt, tableau: ButcherTableau = RK4):
+    """One explicit RK step y(t) -> y(t + dt) of dy/dt = f(t, y); zero coefficients skipped."""
+    ks = []
+    for i, ci in enumerate(tableau.c):
+        yi = y
+        for aij, kj in zip(tableau.a[i], ks, strict=False):
+            if aij != 0.0:
+                yi = yi + (dt * aij) * kj
+        ks.append(f(t + ci * dt, yi))
+    out = y
+    for bi, ki in zip(tableau.b, ks, strict=True):
+        if bi != 0.0:
+            out = out + (dt * bi) * ki
+    return out

@@ -1,0 +1,30 @@
+"""Linearized system under constant currents: eigenfrequencies (5) and the type of the
+equilibrium phi1 = phi2 = 0 over the (i1, i2) plane (Fig. 4)."""
+
+from __future__ import annotations
+
+import jax.numpy as jnp
+from jax import Array
+
+from ._params import ModelParams
+
+MINIMUM, SADDLE, MAXIMUM = 0, 1, 2
+EQUILIBRIUM_NAMES = {MINIMUM: "minimum", SADDLE: "saddle", MAXIMUM: "maximum"}
+
+
+def eigenfrequencies_squared(p: ModelParams, i1, i2) -> tuple[Array, Array]:
+    """(omega_1^2, omega_2^2) of (5), rad^2/s^2, omega_1^2 <= omega_2^2:
+
+    omega^2 = (1 + beta) Omega^2 - (a/(b J)) (i1 + i2) -/+ sqrt(beta^2 Omega^4 + (a/(b J))^2 (i1 - i2)^2),
+    the eigenvalues of the Hessian of the quadratic potential (4).
+    """
+    W2 = p.Omega * p.Omega
+    mean = (1.0 + p.beta) * W2 - p.kmag * (i1 + i2)
+    half = jnp.sqrt((p.beta * W2) ** 2 + (p.kmag * (i1 - i2)) ** 2)
+    return mean - half, mean + half
+
+
+def classify_equilibrium(p: ModelParams, i1, i2) -> Array:
+    """0 minimum (both omega^2 > 0), 1 saddle (one negative), 2 maximum (both negative)."""
+    w1, w2 = eigenfrequencies_squared(p, i1, i2)
+    return (w1 < 0).astype(jnp.int32) + (w2 < 0).astype(jnp.int32)

@@ -51,7 +51,9 @@ def epd_rhs(t, y: Array, p: ModelParams, i1, i2, *, printed: bool = False, gain=
     r2 = jnp.sqrt(jnp.maximum(lam2, 0.0))
     s = jnp.sqrt(jnp.maximum(1.0 - P * P, 0.0))
     cD, sD = jnp.cos(Delta), jnp.sin(Delta)
-    dE = -2.0 * p.alpha * W * E * (1.0 - s * cD) - _FOUR_OVER_PI * W2 * (p.zeta1 * r1 + p.zeta2 * r2)
+    dE = -2.0 * p.alpha * W * E * (1.0 - s * cD) - _FOUR_OVER_PI * W2 * (
+        p.zeta1 * r1 + p.zeta2 * r2
+    )
     fric_factor = W2 / (E * E) if printed else W2 * W2 / (E * E)
     dP = W * s * (p.beta * sD - 2.0 * p.alpha * P * cD) - _FOUR_OVER_PI * fric_factor * (
         p.zeta1 * lam2 * r1 - p.zeta2 * lam1 * r2
@@ -73,16 +75,12 @@ def fast_phase_rate(y: Array, p: ModelParams, i1, *, gain=bessel_gain) -> Array:
     lam1 = E * (1.0 + P) / (W * W)
     lam2 = E * (1.0 - P) / (W * W)
     ratio = jnp.sqrt(lam2 / lam1)
-    return (
-        W
-        * (
-            1.0
-            + 0.5 * p.beta
-            - lam1 / 16.0
-            - 0.5 * ratio * (p.beta * jnp.cos(Delta) - 2.0 * p.alpha * jnp.sin(Delta))
-        )
-        - (p.kmag / W) * i1 * gain(lam1 / (2.0 * p.b))
-    )
+    return W * (
+        1.0
+        + 0.5 * p.beta
+        - lam1 / 16.0
+        - 0.5 * ratio * (p.beta * jnp.cos(Delta) - 2.0 * p.alpha * jnp.sin(Delta))
+    ) - (p.kmag / W) * i1 * gain(lam1 / (2.0 * p.b))
 
 
 def envelope_rhs(t, w: Array, p: ModelParams, i1, i2, *, gain=bessel_gain) -> Array:
@@ -126,10 +124,11 @@ def linearized_coefficients(E, p: ModelParams, i1, i2, mode: str) -> LinearCoeff
     """Coefficients of (20) (mode="antiphase", Delta near pi) or (21) (mode="inphase").
 
     (20): P'' - 2 Omega (2 alpha + Z) P' + {Omega^2 [beta^2 + 4 alpha (alpha + Z)] + beta E/8
-          + K (i1 + i2)} P = 8 alpha Omega^2 (zeta1 - zeta2)/(pi sqrt E) - (a beta/(J b)) G0 (i1 - i2)
+          + K (i1 + i2)} P = F - (a beta/(J b)) G0 (i1 - i2)
     (21): P'' + 2 Omega (2 alpha - Z) P' + {Omega^2 [beta^2 + 4 alpha (alpha - Z)] - beta E/8
-          - K (i1 + i2)} P = -8 alpha Omega^2 (zeta1 - zeta2)/(pi sqrt E) + (a beta/(J b)) G0 (i1 - i2)
-    with Z = (zeta1 + zeta2)/(pi sqrt E), z = E/(2 b Omega^2), G0 = e^-z (I0 - I1) and
+          - K (i1 + i2)} P = -F + (a beta/(J b)) G0 (i1 - i2)
+    with F = 8 alpha Omega^2 (zeta1 - zeta2)/(pi sqrt E),
+    Z = (zeta1 + zeta2)/(pi sqrt E), z = E/(2 b Omega^2), G0 = e^-z (I0 - I1) and
     K = (a beta/(J b^2 Omega^2)) e^-z [(b Omega^2 + E) I1 - E I0] (sign of K in (21) corrected).
     """
     from jax.scipy.special import i0e, i1e

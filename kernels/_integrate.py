@@ -56,8 +56,18 @@ class Thresholds(NamedTuple):
 
 
 METRIC_NAMES = (
-    "t_reach", "held", "success", "E_reach", "P_min", "P_max", "P_end", "E_end",
-    "i_peak", "coil_energy", "t_stop", "status",
+    "t_reach",
+    "held",
+    "success",
+    "E_reach",
+    "P_min",
+    "P_max",
+    "P_end",
+    "E_end",
+    "i_peak",
+    "coil_energy",
+    "t_stop",
+    "status",
 )
 
 
@@ -155,7 +165,9 @@ def _step(model: Model, controller: Controller, dt: float, p, g, th, n, c: _Carr
     status = jnp.where(
         c.active & ~finite,
         Status.NONFINITE,
-        jnp.where(c.active & ~valid, Status.INVALID, jnp.where(singular, Status.SINGULAR, c.status)),
+        jnp.where(
+            c.active & ~valid, Status.INVALID, jnp.where(singular, Status.SINGULAR, c.status)
+        ),
     ).astype(c.status.dtype)
     stop = ~take | floor | lost_now | singular
     return _Carry(
@@ -170,8 +182,12 @@ def _step(model: Model, controller: Controller, dt: float, p, g, th, n, c: _Carr
         P_max=jnp.where(take, jnp.maximum(c.P_max, P), c.P_max),
         P_end=jnp.where(take, P, c.P_end),
         E_end=jnp.where(take, E, c.E_end),
-        i_peak=jnp.where(take, jnp.maximum(c.i_peak, jnp.maximum(jnp.abs(i1), jnp.abs(i2))), c.i_peak),
-        coil_energy=jnp.where(take, c.coil_energy + (0.5 * dt) * p.R * (c.I2_prev + I2), c.coil_energy),
+        i_peak=jnp.where(
+            take, jnp.maximum(c.i_peak, jnp.maximum(jnp.abs(i1), jnp.abs(i2))), c.i_peak
+        ),
+        coil_energy=jnp.where(
+            take, c.coil_energy + (0.5 * dt) * p.R * (c.I2_prev + I2), c.coil_energy
+        ),
         t_stop=jnp.where(take, t_new, c.t_stop),
         s_prev=jnp.where(take, s, c.s_prev),
         E_prev=jnp.where(take, E, c.E_prev),
@@ -197,7 +213,7 @@ def _advance(model, controller, dt, p, g, th, carry, n_start, n_stop):
         n, c = state
         return n + 1, _step(model, controller, dt, p, g, th, n, c)
 
-    n, carry = jax.lax.while_loop(cond, body, (n_start, carry))
+    _, carry = jax.lax.while_loop(cond, body, (n_start, carry))
     return carry
 
 
@@ -252,7 +268,7 @@ def integrate_metrics(
     *,
     dt: float,
     t_end: float,
-    thresholds: Thresholds = Thresholds(),
+    thresholds: Thresholds | None = None,
     early_exit: bool = True,
     segment_steps: int = 500,
     min_bucket: int = 16,
@@ -273,7 +289,7 @@ def integrate_metrics(
     n_steps = n_steps_for(dt, t_end)
     p = _broadcast_tree(params, B, dtype)
     g = _broadcast_tree(gains, B, dtype)
-    th = _broadcast_tree(thresholds, B, dtype)
+    th = _broadcast_tree(thresholds or Thresholds(), B, dtype)
     carry = _init(model, controller, dt, y0, p, g, th)
     if not early_exit:
         return _finish(_advance_all(model, controller, dt, n_steps, p, g, th, carry))
@@ -299,8 +315,8 @@ def integrate_metrics(
             done = np.flatnonzero(~active)
             _scatter(final, carry, index, done)
             pad = np.full(new_size - n_active, keep[0])
-            take = np.concatenate([keep, pad])
-            trees = jax.tree_util.tree_map(lambda v: v[..., take], trees)
+            sel = np.concatenate([keep, pad])
+            trees = jax.tree_util.tree_map(lambda v, sel=sel: v[..., sel], trees)
             pc = trees[3]
             mask = np.zeros(new_size, bool)
             mask[:n_active] = True

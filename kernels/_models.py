@@ -55,17 +55,27 @@ def _epd_printed_rhs(t, y, p, i1, i2):
 
 
 FULL = Model(
-    "full", ("phi1", "v1", "phi2", "v2"), full_rhs,
-    lambda y, p: epq_from_state(y, p.Omega), _full_amplitude,
+    "full",
+    ("phi1", "v1", "phi2", "v2"),
+    full_rhs,
+    lambda y, p: epq_from_state(y, p.Omega),
+    _full_amplitude,
 )
 ENVELOPE = Model(
-    "envelope", ("w1_re", "w1_im", "w2_re", "w2_im"), envelope_rhs,
-    lambda w, p: epq_from_envelope(w), _envelope_amplitude,
+    "envelope",
+    ("w1_re", "w1_im", "w2_re", "w2_im"),
+    envelope_rhs,
+    lambda w, p: epq_from_envelope(w),
+    _envelope_amplitude,
 )
 EPD = Model("epd", ("E", "P", "Delta"), epd_rhs, _epd_observe, _epd_amplitude, singular=True)
 #: (17) exactly as printed (with the Omega^2/E^2 erratum); for tests and comparisons only.
 EPD_PRINTED = Model(
-    "epd_printed", ("E", "P", "Delta"), _epd_printed_rhs, _epd_observe, _epd_amplitude,
+    "epd_printed",
+    ("E", "P", "Delta"),
+    _epd_printed_rhs,
+    _epd_observe,
+    _epd_amplitude,
     singular=True,
 )
 

@@ -40,12 +40,24 @@ class RigParams(NamedTuple):
 #: Table 2 of the paper, "Large magnets" and "Small magnets" columns.
 PRESETS: dict[str, RigParams] = {
     "large": RigParams(
-        a=8.036e-3, b=30.810e-3, c1=2.500e-4, c2=1.600e-4, ce=9.615e-6, ke=3.999e-3,
-        J=6.787e-4, mgs=5.840e-2,
+        a=8.036e-3,
+        b=30.810e-3,
+        c1=2.500e-4,
+        c2=1.600e-4,
+        ce=9.615e-6,
+        ke=3.999e-3,
+        J=6.787e-4,
+        mgs=5.840e-2,
     ),
     "small": RigParams(
-        a=3.635e-3, b=43.366e-3, c1=3.114e-4, c2=2.705e-4, ce=9.615e-6, ke=3.999e-3,
-        J=5.675e-4, mgs=5.018e-2,
+        a=3.635e-3,
+        b=43.366e-3,
+        c1=3.114e-4,
+        c2=2.705e-4,
+        ce=9.615e-6,
+        ke=3.999e-3,
+        J=5.675e-4,
+        mgs=5.018e-2,
     ),
 }
 

@@ -15,7 +15,8 @@ EQUILIBRIUM_NAMES = {MINIMUM: "minimum", SADDLE: "saddle", MAXIMUM: "maximum"}
 def eigenfrequencies_squared(p: ModelParams, i1, i2) -> tuple[Array, Array]:
     """(omega_1^2, omega_2^2) of (5), rad^2/s^2, omega_1^2 <= omega_2^2:
 
-    omega^2 = (1 + beta) Omega^2 - (a/(b J)) (i1 + i2) -/+ sqrt(beta^2 Omega^4 + (a/(b J))^2 (i1 - i2)^2),
+    omega^2 = (1 + beta) Omega^2 - k (i1 + i2) -/+ sqrt(beta^2 Omega^4 + k^2 (i1 - i2)^2),
+    k = a/(b J),
     the eigenvalues of the Hessian of the quadratic potential (4).
     """
     W2 = p.Omega * p.Omega

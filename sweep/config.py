@@ -1,0 +1,436 @@
+"""The TOML config (SPEC section 4): validated with pydantic, unknown keys are errors.
+
+``load_config(path, overrides)`` returns a ``Config``; any problem raises ``ConfigError`` whose
+message is one line naming the key, the value and what is allowed (the CLI exits 2 with it).
+"""
+
+from __future__ import annotations
+
+import hashlib
+import json
+import math
+import tomllib
+from pathlib import Path
+from typing import Annotated, Any, Literal
+
+import numpy as np
+from pydantic import (
+    BaseModel,
+    ConfigDict,
+    Field,
+    ValidationError,
+    field_validator,
+    model_validator,
+)
+
+from kernels import RIG_FIELDS
+
+#: the grid dimensions every sweep has, in store order
+CORE_DIMS = ("E0", "P0", "Delta0", "i0", "eta")
+#: other names a grid may sweep: Table 2/Table 1 rig values and the open-loop parameters
+OPEN_LOOP_DIMS = ("A", "B", "tk")
+EXTRA_DIMS = (*RIG_FIELDS, *OPEN_LOOP_DIMS)
+
+DIM_ATTRS: dict[str, tuple[str, str]] = {
+    "E0": ("rad2 s-2", "initial excitation E(0), trace of the energy matrix (9)"),
+    "P0": ("1", "initial energy distribution P(0), eq. (13)"),
+    "Delta0": ("rad", "initial phase shift Delta(0)"),
+    "i0": ("A", "feedback current amplitude i0, eqs. (22)/(24)"),
+    "eta": ("s2 rad-2", "energy decay factor eta of the feedback, eq. (24)"),
+    "a": ("N m rad A-1", "magnetic potential strength a, eq. (2)"),
+    "b": ("rad2", "magnetic potential width b, eq. (2)"),
+    "c1": ("N m", "dry friction torque of pendulum 1"),
+    "c2": ("N m", "dry friction torque of pendulum 2"),
+    "ce": ("N m s rad-1", "coupling spring damping"),
+    "ke": ("N m rad-1", "coupling spring stiffness"),
+    "J": ("kg m2", "pendulum moment of inertia"),
+    "mgs": ("N m", "gravity torque mgs"),
+    "R": ("ohm", "coil resistance"),
+    "L": ("H", "coil inductance"),
+    "A": ("A", "open-loop current offset A, eq. (19)"),
+    "B": ("A", "open-loop current swing B, eq. (19)"),
+    "tk": ("s", "open-loop period t_k, eq. (19)"),
+}
+
+
+class ConfigError(ValueError):
+    """A bad config or argument; its message is one line for the user."""
+
+
+Positive = Annotated[float, Field(gt=0)]
+
+
+class _Strict(BaseModel):
+    model_config = ConfigDict(extra="forbid", frozen=True)
+
+
+class RigOverrides(_Strict):
+    a: Positive | None = None
+    b: Positive | None = None
+    c1: Annotated[float, Field(ge=0)] | None = None
+    c2: Annotated[float, Field(ge=0)] | None = None
+    ce: Annotated[float, Field(ge=0)] | None = None
+    ke: Annotated[float, Field(ge=0)] | None = None
+    J: Positive | None = None
+    mgs: Positive | None = None
+    R: Annotated[float, Field(ge=0)] | None = None
+    L: Annotated[float, Field(ge=0)] | None = None
+
+
+class ModelSection(_Strict):
+    kind: Literal["full", "averaged"] = "full"
+    #: averaged sweeps use the regular envelope form; "epd" is the (E, P, Delta) form (17)
+    averaged_form: Literal["envelope", "epd"] = "envelope"
+    magnets: Literal["large", "small"] = "small"
+    friction_eps: Positive = 1e-3
+    phi_max: Annotated[float, Field(gt=0, le=math.pi)] = 1.2
+    p_singular: Annotated[float, Field(gt=0, lt=1)] = 0.999
+    params: RigOverrides = RigOverrides()
+
+
+class ControlSection(_Strict):
+    law: Literal["none", "open_loop", "feedback", "feedback_decay"] = "feedback_decay"
+    target: Literal[1, 2] = 2
+    i0: Annotated[float, Field(ge=0)] = 0.35
+    eta: Annotated[float, Field(ge=0)] = 0.2
+    A: float = 0.0
+    B: float = 0.0
+    tk: Positive = 40.0
+    coils: Literal["opposite", "first"] = "opposite"
+
+
+class IntegratorSection(_Strict):
+    dt: Annotated[float, Field(gt=0, le=0.1)] = 1e-3
+    t_end: Positive = 20.0
+    precision: Literal["float64", "float32"] = "float64"
+    early_exit: bool = True
+
+    @model_validator(mode="after")
+    def _whole_steps(self):
+        n = round(self.t_end / self.dt)
+        if n < 1 or abs(n * self.dt - self.t_end) > 1e-9 * max(1.0, self.t_end):
+            raise ValueError(
+                f"integrator.t_end = {self.t_end} must be a whole multiple of "
+                f"integrator.dt = {self.dt}"
+            )
+        return self
+
+
+class SuccessSection(_Strict):
+    s_reach: Annotated[float, Field(gt=0, le=1)] = 0.9
+    s_hold: Annotated[float, Field(ge=-1, le=1)] = 0.5
+    e_floor: Annotated[float, Field(ge=0, lt=1)] = 0.01
+
+    @model_validator(mode="after")
+    def _order(self):
+        if self.s_hold > self.s_reach:
+            raise ValueError(
+                f"success.s_hold = {self.s_hold} must not exceed success.s_reach = {self.s_reach}"
+            )
+        return self
+
+
+class RangeSpec(_Strict):
+    start: float
+    stop: float
+    num: Annotated[int, Field(ge=1, le=10_000_000)]
+    spacing: Literal["linear", "log"] = "linear"
+    endpoint: bool = True
+
+    @model_validator(mode="after")
+    def _log_positive(self):
+        if self.spacing == "log" and (self.start <= 0 or self.stop <= 0):
+            raise ValueError(
+                f"log spacing needs start > 0 and stop > 0, got start = {self.start}, "
+                f"stop = {self.stop}"
+            )
+        return self
+
+    def values(self) -> np.ndarray:
+        if self.spacing == "log":
+            return np.logspace(
+                np.log10(self.start), np.log10(self.stop), self.num, endpoint=self.endpoint
+            )
+        return np.linspace(self.start, self.stop, self.num, endpoint=self.endpoint)
+
+
+GridValue = float | list[float] | RangeSpec
+
+_DIM_BOUNDS: dict[str, tuple[float, float, str]] = {
+    "E0": (0.0, math.inf, "E0 > 0"),
+    "P0": (-1.0, 1.0, "-1 <= P0 <= 1"),
+    "i0": (0.0, math.inf, "i0 >= 0"),
+    "eta": (0.0, math.inf, "eta >= 0"),
+}
+
+
+def grid_values(name: str, spec: GridValue) -> np.ndarray:
+    """The float64 coordinate values of one grid entry (number, list or range)."""
+    if isinstance(spec, RangeSpec):
+        vals = spec.values()
+    else:
+        vals = np.atleast_1d(np.asarray(spec, dtype=np.float64))
+    return vals.astype(np.float64)
+
+
+class GridSection(BaseModel):
+    """[grid]: E0, P0, Delta0, i0, eta, and extra dimensions named in EXTRA_DIMS."""
+
+    model_config = ConfigDict(extra="allow", frozen=True)
+
+    E0: GridValue | None = None
+    P0: GridValue | None = None
+    Delta0: GridValue | None = None
+    i0: GridValue | None = None
+    eta: GridValue | None = None
+
+    @model_validator(mode="before")
+    @classmethod
+    def _known_extras(cls, data: Any):
+        if isinstance(data, dict):
+            for key in data:
+                if key not in CORE_DIMS and key not in EXTRA_DIMS:
+                    raise ValueError(
+                        f"unknown grid dimension grid.{key}; allowed: "
+                        f"{', '.join(CORE_DIMS + EXTRA_DIMS)}"
+                    )
+        return data
+
+    @field_validator("*", mode="before")
+    @classmethod
+    def _list_or_range(cls, v):
+        if isinstance(v, list) and len(v) == 0:
+            raise ValueError("an empty list has no values")
+        return v
+
+    def entries(self) -> dict[str, GridValue]:
+        """Entries in store order: the core dimensions, then the extras as written."""
+        out = {k: getattr(self, k) for k in CORE_DIMS if getattr(self, k) is not None}
+        for k, v in (self.model_extra or {}).items():
+            out[k] = v if not isinstance(v, dict) else RangeSpec(**v)
+        return out
+
+
+class SimulateSection(_Strict):
+    E0: Positive | None = 30.0
+    P0: Annotated[float, Field(ge=-1, le=1)] | None = 0.02
+    Delta0: float | None = math.pi - 0.001
+    phi1: float | None = None
+    v1: float | None = None
+    phi2: float | None = None
+    v2: float | None = None
+    save_dt: Positive = 0.01
+
+    @model_validator(mode="before")
+    @classmethod
+    def _one_form(cls, data: Any):
+        if isinstance(data, dict):
+            angles = [k for k in ("phi1", "v1", "phi2", "v2") if k in data]
+            if angles:
+                epd = [k for k in ("E0", "P0", "Delta0") if k in data]
+                if epd:
+                    raise ValueError(
+                        f"simulate gives both {epd} and {angles}: give either E0, P0, Delta0 "
+                        "or phi1, v1, phi2, v2"
+                    )
+                data = {**data, "E0": None, "P0": None, "Delta0": None}
+                for k in ("phi1", "v1", "phi2", "v2"):
+                    data.setdefault(k, 0.0)
+        return data
+
+    @property
+    def uses_angles(self) -> bool:
+        return self.phi1 is not None
+
+
+class RunSection(_Strict):
+    chunk_points: Annotated[int, Field(ge=1, le=1_000_000)] = 4096
+    workers: Annotated[int, Field(ge=1, le=512)] = 2
+
+
+class Config(_Strict):
+    model: ModelSection = ModelSection()
+    control: ControlSection = ControlSection()
+    integrator: IntegratorSection = IntegratorSection()
+    success: SuccessSection = SuccessSection()
+    grid: GridSection = GridSection()
+    simulate: SimulateSection = SimulateSection()
+    run: RunSection = RunSection()
+
+    @model_validator(mode="after")
+    def _grid_values(self):
+        for name, spec in self.grid.entries().items():
+            vals = grid_values(name, spec)
+            if not np.all(np.isfinite(vals)):
+                raise ValueError(f"grid.{name} has non-finite values")
+            lo, hi, rule = _DIM_BOUNDS.get(name, (-math.inf, math.inf, ""))
+            bad = vals[(vals < lo) | (vals > hi) | ((name == "E0") & (vals == 0))]
+            if bad.size:
+                raise ValueError(f"grid.{name} = {bad[0]:g} is out of range; allowed: {rule}")
+            if name in RIG_FIELDS and np.any(vals < 0):
+                raise ValueError(f"grid.{name} = {vals.min():g} must be >= 0")
+            if len(np.unique(vals)) != len(vals):
+                raise ValueError(f"grid.{name} has repeated values; each value must be unique")
+        law = self.control.law
+        ignored = {
+            "none": ("i0", "eta", "A", "B", "tk"),
+            "open_loop": ("i0", "eta"),
+            "feedback": ("eta", "A", "B", "tk"),
+            "feedback_decay": ("A", "B", "tk"),
+        }[law]
+        for name, spec in self.grid.entries().items():
+            if name in ignored and len(grid_values(name, spec)) > 1:
+                raise ValueError(
+                    f"grid.{name} sweeps {len(grid_values(name, spec))} values but "
+                    f"control.law = {law!r} ignores {name}; give one value or change the law"
+                )
+        return self
+
+    # -- derived views ---------------------------------------------------------------------
+    def grid_coords(self) -> dict[str, np.ndarray]:
+        """Every sweep dimension with its values, in store order (core dims always present:
+        a dimension the grid omits takes the [control] gain or [simulate] value)."""
+        entries = self.grid.entries()
+        fallback = {
+            "E0": self.simulate.E0,
+            "P0": self.simulate.P0,
+            "Delta0": self.simulate.Delta0,
+            "i0": self.control.i0,
+            "eta": self.control.eta,
+        }
+        coords: dict[str, np.ndarray] = {}
+        for name in CORE_DIMS:
+            if name in entries:
+                coords[name] = grid_values(name, entries[name])
+            elif fallback[name] is not None:
+                coords[name] = np.array([float(fallback[name])])
+            else:
+                raise ConfigError(f"grid.{name} is missing; give a number, a list or a range")
+        for name, spec in entries.items():
+            if name not in CORE_DIMS:
+                coords[name] = grid_values(name, spec)
+        return coords
+
+    def fingerprint(self) -> str:
+        """sha256 of the canonical config minus settings that cannot change results
+        (run.workers): two configs with equal fingerprints give the same store."""
+        data = self.model_dump(mode="json")
+        data["run"].pop("workers", None)
+        blob = json.dumps(data, sort_keys=True, separators=(",", ":"))
+        return hashlib.sha256(blob.encode()).hexdigest()
+
+    def to_toml(self) -> str:
+        """The effective config (after --set overrides) as TOML text."""
+        return dump_toml(self.model_dump(mode="json", exclude_none=True))
+
+
+# -- loading ---------------------------------------------------------------------------------
+
+
+def parse_override(item: str) -> tuple[list[str], Any]:
+    """'a.b.c=value' -> (['a','b','c'], value); the value is read as TOML, else as a string."""
+    if "=" not in item:
+        raise ConfigError(f"--set {item!r}: expected KEY.PATH=VALUE (e.g. control.i0=0.5)")
+    key, raw = item.split("=", 1)
+    path = [p for p in key.strip().split(".") if p]
+    if not path:
+        raise ConfigError(f"--set {item!r}: the key is empty; expected KEY.PATH=VALUE")
+    try:
+        value = tomllib.loads(f"v = {raw}")["v"]
+    except tomllib.TOMLDecodeError:
+        value = raw
+    return path, value
+
+
+def apply_overrides(data: dict, overrides: list[str]) -> dict:
+    data = json.loads(json.dumps(data))  # deep copy of plain TOML data
+    for item in overrides:
+        path, value = parse_override(item)
+        node = data
+        for part in path[:-1]:
+            nxt = node.setdefault(part, {})
+            if not isinstance(nxt, dict):
+                raise ConfigError(f"--set {item!r}: {part} is a value, not a table")
+            node = nxt
+        node[path[-1]] = value
+    return data
+
+
+def _format_error(err: ValidationError) -> str:
+    errors = err.errors()
+    e = errors[0]
+    if isinstance(e.get("input"), dict):  # a range table: report the RangeSpec member's error
+        e = next((x for x in errors if any("RangeSpec" in str(p) for p in x["loc"])), e)
+    tags = ("float", "int", "bool", "str", "list[float]")
+    loc = ".".join(str(p) for p in e["loc"] if str(p) not in tags and "RangeSpec" not in str(p))
+    msg = e["msg"].removeprefix("Value error, ")
+    if e["type"] == "extra_forbidden":
+        return f"unknown key {loc} (value {e.get('input')!r}); check the spelling in SPEC section 4"
+    if e["type"] == "missing":
+        return f"{loc} is missing; it is required here"
+    if e["type"] == "value_error":
+        return msg if (not loc or loc.split(".")[0] in msg) else f"{loc}: {msg}"
+    value = e.get("input")
+    return f"{loc} = {value!r}: {msg}" if loc else f"value {value!r}: {msg}"
+
+
+def config_from_dict(data: dict) -> Config:
+    try:
+        return Config.model_validate(data)
+    except ValidationError as err:
+        raise ConfigError(_format_error(err)) from None
+
+
+def load_config(path: str | Path, overrides: list[str] | None = None) -> Config:
+    """Read, override (--set) and validate a TOML config; raises ConfigError."""
+    path = Path(path)
+    try:
+        text = path.read_text()
+    except OSError as err:
+        raise ConfigError(f"config {str(path)!r}: cannot read ({err.strerror})") from None
+    try:
+        data = tomllib.loads(text)
+    except tomllib.TOMLDecodeError as err:
+        raise ConfigError(f"config {str(path)!r}: not valid TOML ({err})") from None
+    data = apply_overrides(data, overrides or [])
+    return config_from_dict(data)
+
+
+# -- a minimal TOML writer for the config's own shapes ---------------------------------------
+
+
+def _toml_value(v: Any) -> str:
+    if isinstance(v, bool):
+        return "true" if v else "false"
+    if isinstance(v, int):
+        return str(v)
+    if isinstance(v, float):
+        return repr(v) if math.isfinite(v) else ("inf" if v > 0 else "-inf") if v == v else "nan"
+    if isinstance(v, str):
+        return json.dumps(v)
+    if isinstance(v, list):
+        return "[" + ", ".join(_toml_value(x) for x in v) + "]"
+    if isinstance(v, dict):
+        return "{" + ", ".join(f"{k} = {_toml_value(x)}" for k, x in v.items()) + "}"
+    raise TypeError(f"cannot write {type(v).__name__} to TOML")
+
+
+def dump_toml(data: dict, prefix: str = "") -> str:
+    """Write nested tables (dicts of dicts) with scalar, list or inline-table values."""
+    lines: list[str] = []
+    scalars = {k: v for k, v in data.items() if not (isinstance(v, dict) and _is_table(k, v))}
+    tables = {k: v for k, v in data.items() if k not in scalars}
+    if prefix and (scalars or not tables):
+        lines.append(f"[{prefix}]")
+    for k, v in scalars.items():
+        lines.append(f"{k} = {_toml_value(v)}")
+    if lines:
+        lines.append("")
+    for k, v in tables.items():
+        lines.append(dump_toml(v, f"{prefix}.{k}" if prefix else k))
+    return "\n".join(lines)
+
+
+def _is_table(key: str, value: dict) -> bool:
+    # a range spec stays inline ({start, stop, num}); everything else is a table
+    return not {"start", "stop", "num"} <= set(value)

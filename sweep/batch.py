@@ -18,7 +18,10 @@ from .config import CORE_DIMS, OPEN_LOOP_DIMS, Config
 
 @dataclass(frozen=True)
 class Problem:
-    """The static part of a config: which model and law, step size and horizon."""
+    """The static part of a config: which model and law, step size and horizon.
+
+    The full model steps with integrator.dt, the averaged model with integrator.averaged_dt.
+    """
 
     model: K.Model
     controller: K.Controller
@@ -34,7 +37,8 @@ class Problem:
             model = K.ENVELOPE if cfg.model.averaged_form == "envelope" else K.EPD
         ctrl = K.Controller(law=cfg.control.law, coils=cfg.control.coils, target=cfg.control.target)
         dtype = np.float32 if cfg.integrator.precision == "float32" else np.float64
-        return cls(model, ctrl, cfg.integrator.dt, cfg.integrator.t_end, dtype)
+        dt = cfg.integrator.dt if cfg.model.kind == "full" else cfg.integrator.averaged_dt
+        return cls(model, ctrl, dt, cfg.integrator.t_end, dtype)
 
 
 def rig_params(cfg: Config, points: dict[str, np.ndarray] | None = None) -> K.RigParams:

@@ -101,18 +101,22 @@ class ControlSection(_Strict):
 
 class IntegratorSection(_Strict):
     dt: Annotated[float, Field(gt=0, le=0.1)] = 1e-3
+    #: step of the averaged model (s): it resolves only the slow envelope (beating) time scale
+    averaged_dt: Annotated[float, Field(gt=0, le=0.5)] = 0.02
     t_end: Positive = 20.0
     precision: Literal["float64", "float32"] = "float64"
     early_exit: bool = True
 
     @model_validator(mode="after")
     def _whole_steps(self):
-        n = round(self.t_end / self.dt)
-        if n < 1 or abs(n * self.dt - self.t_end) > 1e-9 * max(1.0, self.t_end):
-            raise ValueError(
-                f"integrator.t_end = {self.t_end} must be a whole multiple of "
-                f"integrator.dt = {self.dt}"
-            )
+        for name in ("dt", "averaged_dt"):
+            step = getattr(self, name)
+            n = round(self.t_end / step)
+            if n < 1 or abs(n * step - self.t_end) > 1e-9 * max(1.0, self.t_end):
+                raise ValueError(
+                    f"integrator.t_end = {self.t_end} must be a whole multiple of "
+                    f"integrator.{name} = {step}"
+                )
         return self
 
 

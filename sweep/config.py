@@ -109,14 +109,17 @@ class IntegratorSection(_Strict):
 
     @model_validator(mode="after")
     def _whole_steps(self):
-        for name in ("dt", "averaged_dt"):
-            step = getattr(self, name)
-            n = round(self.t_end / step)
-            if n < 1 or abs(n * step - self.t_end) > 1e-9 * max(1.0, self.t_end):
-                raise ValueError(
-                    f"integrator.t_end = {self.t_end} must be a whole multiple of "
-                    f"integrator.{name} = {step}"
-                )
+        # averaged_dt is checked by Config, and only for the averaged model that uses it
+        return self.check_step("dt")
+
+    def check_step(self, name: str):
+        step = getattr(self, name)
+        n = round(self.t_end / step)
+        if n < 1 or abs(n * step - self.t_end) > 1e-9 * max(1.0, self.t_end):
+            raise ValueError(
+                f"integrator.t_end = {self.t_end} must be a whole multiple of "
+                f"integrator.{name} = {step}"
+            )
         return self
 
 
@@ -260,6 +263,12 @@ class Config(_Strict):
     grid: GridSection = GridSection()
     simulate: SimulateSection = SimulateSection()
     run: RunSection = RunSection()
+
+    @model_validator(mode="after")
+    def _averaged_step(self):
+        if self.model.kind == "averaged":
+            self.integrator.check_step("averaged_dt")
+        return self
 
     @model_validator(mode="after")
     def _grid_values(self):

@@ -55,6 +55,9 @@ class Thresholds(NamedTuple):
     p_singular: float = 0.999
 
 
+#: narrowest batch the kernels run (see integrate_metrics)
+MIN_WIDTH = 8
+
 METRIC_NAMES = (
     "t_reach",
     "held",
@@ -285,14 +288,22 @@ def integrate_metrics(
     dtype = y0.dtype
     if y0.ndim != 2 or y0.shape[0] != model.n_state:
         raise ValueError(f"y0 must have shape ({model.n_state}, B), got {y0.shape}")
-    B = y0.shape[1]
+    n_points = y0.shape[1]
+    # XLA compiles batches narrower than a few lanes differently (bitwise different results);
+    # padding to MIN_WIDTH keeps every trajectory on the same code path whatever its batch.
+    B = max(n_points, MIN_WIDTH)
     n_steps = n_steps_for(dt, t_end)
-    p = _broadcast_tree(params, B, dtype)
-    g = _broadcast_tree(gains, B, dtype)
-    th = _broadcast_tree(thresholds or Thresholds(), B, dtype)
+    p = _broadcast_tree(params, n_points, dtype)
+    g = _broadcast_tree(gains, n_points, dtype)
+    th = _broadcast_tree(thresholds or Thresholds(), n_points, dtype)
+    if B > n_points:
+        pad = np.zeros(B - n_points, dtype=int)  # copies of trajectory 0, dropped at the end
+        sel = np.concatenate([np.arange(n_points), pad])
+        y0, p, g, th = jax.tree_util.tree_map(lambda v: v[..., sel], (y0, p, g, th))
     carry = _init(model, controller, dt, y0, p, g, th)
     if not early_exit:
-        return _finish(_advance_all(model, controller, dt, n_steps, p, g, th, carry))
+        out = _finish(_advance_all(model, controller, dt, n_steps, p, g, th, carry))
+        return {k: v[:n_points] for k, v in out.items()}
 
     trees = (p, g, th, carry)
     index = np.arange(B)  # original position of each slot of the current (compacted) batch
@@ -309,8 +320,8 @@ def integrate_metrics(
         if n_active == 0:
             break
         size = len(index)
-        if n_active <= size // 2 and size > min_bucket:
-            new_size = max(min_bucket, 1 << (n_active - 1).bit_length())
+        if n_active <= size // 2 and size > max(min_bucket, MIN_WIDTH):
+            new_size = max(min_bucket, MIN_WIDTH, 1 << (n_active - 1).bit_length())
             keep = np.flatnonzero(active)
             done = np.flatnonzero(~active)
             _scatter(final, carry, index, done)
@@ -323,12 +334,15 @@ def integrate_metrics(
             trees = (*trees[:3], pc._replace(active=pc.active & jnp.asarray(mask)))
             index = np.concatenate([index[keep], np.full(new_size - n_active, -1)])
     carry = trees[3]
-    _scatter(final, carry, index, np.flatnonzero(index >= 0))
-    return _finish(_Carry(*final))
+    _scatter(final, carry, index, np.arange(len(index)))
+    out = _finish(_Carry(*final))
+    return {k: v[:n_points] for k, v in out.items()}
 
 
 def _scatter(final: _Carry, carry: _Carry, index: np.ndarray, slots: np.ndarray) -> None:
-    """Copy the slots of the current batch into their original positions of ``final``."""
+    """Copy the slots of the current batch into their original positions of ``final``
+    (padding slots, index -1, are skipped)."""
+    slots = slots[index[slots] >= 0]
     if len(slots) == 0:
         return
     dest = index[slots]

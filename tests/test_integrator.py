@@ -1,0 +1,191 @@
+"""The batched RK4 with streamed metrics: order, convergence of the metrics, early exit,
+batch independence, status codes; and the linear stability of (5)."""
+
+import jax
+import jax.numpy as jnp
+import numpy as np
+import pytest
+from scipy.integrate import solve_ivp
+
+import kernels as K
+
+FIG13_DELTA = np.array([np.pi - 0.001, np.pi / 2 - 0.001, -0.001])
+
+
+def _closed_loop_numpy(p, ctrl, g):
+    f = K.closed_loop(K.FULL, ctrl, p, g)
+    f = jax.jit(f)
+    return lambda t, y: np.asarray(f(t, jnp.asarray(y)))
+
+
+@pytest.mark.parametrize("law", ["feedback", "open_loop", "none"])
+def test_rk4_converges_with_order_four(law):
+    """Log-log slope of the error against DOP853 (rtol 1e-11) is 4 +- 0.3 on the full model
+    with the friction transition resolved by the step (friction_eps = 1 rad/s)."""
+    p = K.model_params(K.PRESETS["small"], friction_eps=1.0)
+    ctrl = K.Controller(law)
+    g = K.Gains(i0=0.35, A=0.001, B=0.4, tk=11.236)
+    y0 = K.state_from_epd(30.0, 0.3, 2.0, 0.0, p.Omega)
+    t_end = 2.0
+    ref = solve_ivp(
+        _closed_loop_numpy(p, ctrl, g),
+        (0, t_end),
+        np.asarray(y0),
+        method="DOP853",
+        rtol=1e-11,
+        atol=1e-13,
+    ).y[:, -1]
+    dts = np.array([0.02, 0.01, 0.005, 0.0025])
+    errs = []
+    for dt in dts:
+        _, ys = K.integrate_trajectory(
+            K.FULL, ctrl, y0, p, g, dt=float(dt), t_end=t_end, save_dt=t_end
+        )
+        errs.append(np.linalg.norm(ys[-1] - ref))
+    slope = np.polyfit(np.log(dts), np.log(errs), 1)[0]
+    assert abs(slope - 4.0) < 0.3, (slope, errs)
+
+
+def _metrics(model, p, y0, g, dt, t_end=20.0, law="feedback", **kw):
+    return K.integrate_metrics(model, K.Controller(law), y0, p, g, dt=dt, t_end=t_end, **kw)
+
+
+def test_metrics_converge_as_dt_and_friction_width_shrink():
+    """At the default settings (dt = 1e-3, friction_eps = 1e-3) the metrics of the Fig. 13
+    cases converge as dt and friction_eps shrink together; the sequence of changes falls."""
+    seq = [(4e-3, 4e-3), (2e-3, 2e-3), (1e-3, 1e-3), (5e-4, 5e-4), (2.5e-4, 2.5e-4)]
+    rows = []
+    for dt, eps in seq:
+        p = K.model_params(K.PRESETS["small"], friction_eps=eps)
+        y0 = K.state_from_epd(jnp.full(3, 30.0), jnp.full(3, 0.02), FIG13_DELTA, 0.0, p.Omega)
+        m = _metrics(K.FULL, p, y0, K.Gains(i0=0.35), dt)
+        rows.append(np.concatenate([m["t_reach"], m["E_reach"], m["P_min"]]))
+    rows = np.array(rows)
+    changes = np.abs(np.diff(rows, axis=0)).max(axis=1)
+    print("max change of (t_reach, E_reach, P_min) between successive (dt, eps):", changes)
+    assert np.all(np.diff(changes) < 0), changes  # monotone convergence
+    # the default settings are within 1 % of the finest in t_reach
+    np.testing.assert_allclose(rows[2][:3], rows[-1][:3], rtol=0.01)
+    assert changes[-1] < 0.25 * changes[0]
+
+
+def _mixed_batch(p):
+    """Trajectories that end in every way: success, hold lost, floor, status 1 and 2."""
+    E0 = jnp.array([30.0, 30.0, 5.0, 20.0, 30.0, 39.0, 12.0, 30.0])
+    P0 = jnp.array([0.02, 0.5, -0.3, 0.9, -0.95, 0.0, 0.1, 0.2])
+    D0 = jnp.array([np.pi - 0.001, 1.0, 4.0, 0.0, 2.0, np.pi, 5.0, np.nan])
+    i0 = jnp.array([0.35, 0.03, 0.1, 0.35, 0.35, 20.0, 0.0, 0.35])
+    y0 = K.state_from_epd(E0, P0, D0, 0.0, p.Omega)
+    return y0, K.Gains(i0=i0, eta=0.2)
+
+
+def test_early_exit_and_compaction_change_no_metric(small):
+    y0, g = _mixed_batch(small)
+    kw = dict(dt=1e-3, t_end=20.0, law="feedback_decay")
+    ref = _metrics(K.FULL, small, y0, g, early_exit=False, **kw)
+    fast = _metrics(K.FULL, small, y0, g, early_exit=True, segment_steps=700, min_bucket=1, **kw)
+    plain = _metrics(K.FULL, small, y0, g, early_exit=True, segment_steps=20000, **kw)
+    for name in K.METRIC_NAMES:
+        np.testing.assert_array_equal(fast[name], ref[name], err_msg=name)
+        np.testing.assert_array_equal(plain[name], ref[name], err_msg=name)
+    # the batch really covers the cases
+    assert set(ref["status"].tolist()) >= {0, 1, 2}
+    assert ref["success"].any() and not ref["success"].all()
+    assert (ref["t_stop"] < 20.0).any()
+
+
+def test_each_trajectory_same_alone_as_in_a_mixed_batch(small):
+    y0, g = _mixed_batch(small)
+    kw = dict(dt=1e-3, t_end=20.0, law="feedback_decay")
+    batch = _metrics(K.FULL, small, y0, g, **kw)
+    for j in range(y0.shape[1]):
+        alone = _metrics(K.FULL, small, y0[:, j : j + 1], K.Gains(i0=g.i0[j], eta=0.2), **kw)
+        for name in K.METRIC_NAMES:
+            np.testing.assert_array_equal(alone[name][0], batch[name][j], err_msg=(j, name))
+
+
+def test_status_codes_never_pollute_metrics(small):
+    y0, g = _mixed_batch(small)
+    m = _metrics(K.FULL, small, y0, g, dt=1e-3, law="feedback_decay")
+    nonfinite = m["status"] == K.Status.NONFINITE
+    invalid = m["status"] == K.Status.INVALID
+    assert nonfinite[7] and invalid[5]  # NaN initial phase; i0 = 20 A throws pendulum 1 out
+    for name in ("P_min", "P_max", "P_end", "E_end", "i_peak", "coil_energy", "t_stop"):
+        assert np.isfinite(m[name][~nonfinite]).all(), name
+    assert not m["success"][nonfinite | invalid].any()
+    # the excursion stops before |phi| exceeds phi_max: t_stop is the last valid step
+    assert 0 < m["t_stop"][5] < 20.0
+
+
+def test_frozen_at_singular_boundary_is_status_3(small):
+    y0 = jnp.array([[30.0], [0.02], [np.pi - 0.001]])
+    m = _metrics(K.EPD, small, y0, K.Gains(i0=0.35), dt=0.01)
+    assert m["status"][0] == K.Status.SINGULAR
+    assert m["P_min"][0] <= -0.999 and m["success"][0]
+
+
+def test_energy_floor_stops_every_model(small):
+    for model, y0 in [
+        (K.FULL, K.state_from_epd(5.0, 0.0, 0.3, 0.0, small.Omega)),
+        (K.ENVELOPE, K.envelope_from_epd(5.0, 0.0, 0.3)),
+    ]:
+        m = _metrics(model, small, y0[:, None], K.Gains(), dt=1e-3, t_end=30.0, law="none")
+        assert m["status"][0] == 0 and m["t_stop"][0] < 30.0
+        assert m["E_end"][0] < 0.01 * 5.0 <= m["E_end"][0] * 1.05
+
+
+def test_coil_energy_of_constant_current(small):
+    """Open loop with B = 0 holds i1 = A, i2 = -A: coil energy = R 2 A^2 t_stop (Table 1 R)."""
+    y0 = K.state_from_epd(jnp.array([10.0]), jnp.array([0.0]), jnp.array([1.0]), 0.0, small.Omega)
+    g = K.Gains(A=0.1, B=0.0, tk=1.0)
+    m = _metrics(K.FULL, small, y0, g, dt=1e-3, t_end=2.0, law="open_loop")
+    assert m["t_stop"][0] == pytest.approx(2.0)
+    assert m["i_peak"][0] == pytest.approx(0.1, rel=1e-12)
+    assert m["coil_energy"][0] == pytest.approx(10.9 * 2 * 0.01 * 2.0, rel=1e-9)
+
+
+def test_target_one_mirrors_target_two(small):
+    """Swapping the pendulums (P -> -P, Delta -> -Delta, c1 <-> c2) and the target mirrors
+    the law: the same localization time, on the other pendulum."""
+    E0, P0, D0 = 30.0, 0.3, 2.2
+    y2 = K.state_from_epd(jnp.array([E0]), jnp.array([P0]), jnp.array([D0]), 0.0, small.Omega)
+    y1 = K.state_from_epd(jnp.array([E0]), jnp.array([-P0]), jnp.array([-D0]), D0, small.Omega)
+    swapped = small._replace(zeta1=small.zeta2, zeta2=small.zeta1)
+    g = K.Gains(i0=0.35)
+    kw = dict(dt=1e-3, t_end=20.0)
+    m2 = K.integrate_metrics(K.FULL, K.Controller("feedback", target=2), y2, small, g, **kw)
+    m1 = K.integrate_metrics(K.FULL, K.Controller("feedback", target=1), y1, swapped, g, **kw)
+    assert m2["success"][0] and m1["success"][0]
+    assert m1["t_reach"][0] == pytest.approx(m2["t_reach"][0], rel=1e-3)
+    assert m1["P_max"][0] == pytest.approx(-m2["P_min"][0], abs=1e-6)
+
+
+def test_eigenfrequencies_5_are_the_linearized_full_model():
+    """omega^2 of (5) are minus the eigenvalues of d(dv/dt)/dphi of (6)-(7) at rest, with
+    constant currents, friction and damping off."""
+    p = K.model_params(K.PRESETS["large"])._replace(zeta1=0.0, zeta2=0.0, alpha=0.0)
+    for i1, i2 in [(0.0, 0.0), (0.5, -0.5), (1.0, 0.2), (-0.4, -0.8), (2.0, 2.5)]:
+        Jm = jax.jacfwd(lambda y, i1=i1, i2=i2: K.full_rhs(0.0, y, p, i1, i2))(jnp.zeros(4))
+        stiffness = -np.asarray(Jm)[np.ix_([1, 3], [0, 2])]
+        expect = np.sort(np.linalg.eigvalsh(stiffness))
+        got = np.array(K.eigenfrequencies_squared(p, i1, i2))
+        np.testing.assert_allclose(got, expect, rtol=1e-10, atol=1e-9)
+
+
+def test_equilibrium_classification_fig4():
+    p = K.model_params(K.PRESETS["large"])
+    assert int(K.classify_equilibrium(p, 0.0, 0.0)) == K.MINIMUM
+    assert int(K.classify_equilibrium(p, -1.0, -1.0)) == K.MINIMUM  # attracting keeps a minimum
+    assert int(K.classify_equilibrium(p, 1.0, -1.0)) == K.SADDLE
+    assert int(K.classify_equilibrium(p, 1.0, 1.0)) == K.MAXIMUM
+    # on the boundary omega_1^2 = 0 for equal currents: i = (Omega^2 (1+beta) - beta Omega^2)/(2k)
+    i_crit = float(p.Omega) ** 2 / (2 * float(p.kmag))
+    assert int(K.classify_equilibrium(p, 0.99 * i_crit, 0.99 * i_crit)) == K.MINIMUM
+    assert int(K.classify_equilibrium(p, 1.01 * i_crit, 1.01 * i_crit)) == K.SADDLE
+
+
+def test_tableau_invariants_are_checked():
+    with pytest.raises(ValueError, match="sum"):
+        K.ButcherTableau(a=((), (0.5,)), b=(0.5, 0.4), c=(0.0, 0.5), order=2)
+    with pytest.raises(ValueError, match="row-sum"):
+        K.ButcherTableau(a=((), (0.5,)), b=(0.5, 0.5), c=(0.0, 0.4), order=2)

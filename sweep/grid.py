@@ -1,0 +1,169 @@
+"""The sweep grid and its chunks: one chunk = one zarr chunk block = one task.
+
+A grid is the outer product of the coordinate arrays of ``Config.grid_coords()`` (dimensions
+E0, P0, Delta0, i0, eta, then extras, in this order). It is split into blocks of a regular
+chunk shape that is the zarr chunk shape of every variable of the store, so a task writes
+whole zarr chunks and no two tasks ever touch the same chunk file.
+
+Chunk shape: the trailing dimensions are filled first (whole), up to ``chunk_points``
+points; the first dimension that does not fit whole is split into the fewest blocks that
+respect the budget, made as even as possible (9 values with room for 7 give blocks of 5 and
+4, not 7 and 2), so the padded edge chunks waste little work; the leading dimensions get 1.
+Every chunk is integrated as a batch of ``capacity`` points (the product of the chunk shape),
+edge chunks padded, so each worker compiles the kernel for one batch shape.
+"""
+
+from __future__ import annotations
+
+import math
+from collections.abc import Iterator, Mapping
+from dataclasses import dataclass
+
+import numpy as np
+
+
+def chunk_shape_for(shape: tuple[int, ...], chunk_points: int) -> tuple[int, ...]:
+    """chunk_shape_for(shape, chunk_points) -> per-dimension chunk sizes.
+
+    Their product is <= chunk_points (and >= 1); trailing dimensions are filled first and the
+    first dimension that does not fit whole is split into even blocks.
+    """
+    if chunk_points < 1:
+        raise ValueError(f"chunk_points = {chunk_points!r}: must be >= 1")
+    if any(n < 1 for n in shape):
+        raise ValueError(f"grid shape {shape}: every dimension needs at least one value")
+    sizes = [1] * len(shape)
+    room = chunk_points
+    for d in reversed(range(len(shape))):
+        n = shape[d]
+        if n <= room:
+            sizes[d] = n
+        else:
+            n_blocks = math.ceil(n / room)
+            sizes[d] = math.ceil(n / n_blocks)
+        room //= sizes[d]
+    return tuple(sizes)
+
+
+@dataclass(frozen=True, eq=False)
+class Grid:
+    """Grid(coords, chunks): the labeled grid of a sweep and its chunk layout.
+
+    coords: {dim: float64 values} in store order; chunks: the chunk (zarr) shape.
+    Chunks are numbered 0..n_chunks-1 in C order over the block grid.
+    """
+
+    coords: Mapping[str, np.ndarray]
+    chunks: tuple[int, ...]
+
+    def __post_init__(self):
+        if len(self.chunks) != len(self.coords):
+            raise ValueError(f"chunks {self.chunks} must have one size per dimension {self.dims}")
+        for d, c, n in zip(self.dims, self.chunks, self.shape, strict=True):
+            if not 1 <= c <= n:
+                raise ValueError(f"chunk size {c} of dimension {d} must be in 1..{n}")
+
+    @classmethod
+    def from_coords(cls, coords: Mapping[str, np.ndarray], chunk_points: int) -> Grid:
+        """Grid.from_coords(coords, chunk_points) -> Grid with chunk_shape_for(...) chunks."""
+        coords = {k: np.asarray(v, np.float64).reshape(-1) for k, v in coords.items()}
+        shape = tuple(len(v) for v in coords.values())
+        return cls(coords, chunk_shape_for(shape, chunk_points))
+
+    @classmethod
+    def from_config(cls, cfg) -> Grid:
+        """Grid.from_config(cfg) -> the grid of cfg.grid_coords() split by run.chunk_points."""
+        return cls.from_coords(cfg.grid_coords(), cfg.run.chunk_points)
+
+    # -- shape ----------------------------------------------------------------------------
+    @property
+    def dims(self) -> tuple[str, ...]:
+        return tuple(self.coords)
+
+    @property
+    def shape(self) -> tuple[int, ...]:
+        return tuple(len(v) for v in self.coords.values())
+
+    @property
+    def size(self) -> int:
+        """Number of grid points."""
+        return math.prod(self.shape)
+
+    @property
+    def capacity(self) -> int:
+        """Points per (padded) chunk batch: the product of the chunk shape."""
+        return math.prod(self.chunks)
+
+    @property
+    def blocks(self) -> tuple[int, ...]:
+        """Number of chunk blocks along each dimension."""
+        return tuple(math.ceil(n / c) for n, c in zip(self.shape, self.chunks, strict=True))
+
+    @property
+    def n_chunks(self) -> int:
+        return math.prod(self.blocks)
+
+    # -- chunks ---------------------------------------------------------------------------
+    def chunk_ids(self) -> range:
+        return range(self.n_chunks)
+
+    def block_index(self, chunk: int) -> tuple[int, ...]:
+        """Block coordinates of chunk number ``chunk`` (C order)."""
+        if not 0 <= chunk < self.n_chunks:
+            raise IndexError(f"chunk {chunk} out of range 0..{self.n_chunks - 1}")
+        return tuple(int(i) for i in np.unravel_index(chunk, self.blocks))
+
+    def region(self, chunk: int) -> tuple[slice, ...]:
+        """region(chunk) -> one slice per dimension: the chunk's block of the full grid."""
+        return tuple(
+            slice(i * c, min((i + 1) * c, n))
+            for i, c, n in zip(self.block_index(chunk), self.chunks, self.shape, strict=True)
+        )
+
+    def region_dict(self, chunk: int) -> dict[str, slice]:
+        """region(chunk) keyed by dimension name (as xarray's ``region=`` takes it)."""
+        return dict(zip(self.dims, self.region(chunk), strict=True))
+
+    def chunk_shape(self, chunk: int) -> tuple[int, ...]:
+        return tuple(s.stop - s.start for s in self.region(chunk))
+
+    def chunk_size(self, chunk: int) -> int:
+        return math.prod(self.chunk_shape(chunk))
+
+    def points(self, chunk: int) -> dict[str, np.ndarray]:
+        """points(chunk) -> {dim: 1-D float64 values}, the chunk's points in C order.
+
+        ``values.reshape(chunk_shape(chunk))`` puts a per-point result back on the block.
+        """
+        axes = [v[s] for v, s in zip(self.coords.values(), self.region(chunk), strict=True)]
+        mesh = np.meshgrid(*axes, indexing="ij")
+        return {d: m.reshape(-1) for d, m in zip(self.dims, mesh, strict=True)}
+
+    def iter_regions(self) -> Iterator[tuple[int, tuple[slice, ...]]]:
+        for chunk in self.chunk_ids():
+            yield chunk, self.region(chunk)
+
+
+def check_region(
+    region: tuple[slice, ...], chunks: tuple[int, ...], shape: tuple[int, ...], name: str = ""
+) -> None:
+    """Raise ValueError unless ``region`` covers exactly one whole zarr chunk block.
+
+    A region aligns when along every dimension it starts on a chunk boundary and spans one
+    chunk (or the rest of the array at the edge); then no two writers share a chunk file.
+    """
+    what = f" of {name}" if name else ""
+    if not (len(region) == len(chunks) == len(shape)):
+        raise ValueError(
+            f"region{what} has {len(region)} dimensions, the array has {len(shape)} "
+            f"(chunks {chunks})"
+        )
+    for d, (s, c, n) in enumerate(zip(region, chunks, shape, strict=True)):
+        start, stop = s.start or 0, n if s.stop is None else s.stop
+        if start % c or stop != min(start + c, n):
+            raise ValueError(
+                f"region{what} {start}:{stop} along axis {d} does not match one zarr chunk "
+                f"(chunk size {c}, length {n}): it must be {start - start % c}:"
+                f"{min(start - start % c + c, n)}; build regions with Grid.region() from a grid "
+                "with the store's chunks"
+            )

@@ -340,9 +340,17 @@ def time_history_figure(ds: xr.Dataset) -> Figure:
             a.axvline(t_stop, color="0.4", lw=0.8, ls="-.")
         a.grid(alpha=0.3)
     axs[0].set_xlim(t[0], t[-1])
-    verdict = "success" if bool(ds.get("success", False)) else "no success"
+    success = bool(ds.get("success", False))
+    verdict = "success" if success else "no success"
     mark = f"t_reach = {t_reach:.3g} s (red)" if math.isfinite(t_reach) else "not reached"
     if math.isfinite(t_stop) and t_stop < t[-1]:
-        mark += f", t_stop = {t_stop:.3g} s (grey)"
+        status = int(ds.get("status", 0))
+        if status:
+            why = ds["status"].attrs.get("flag_meanings", "").split()[status].replace("_", " ")
+        elif math.isfinite(t_reach) and not success:
+            why = "hold lost"
+        else:
+            why = "energy floor"
+        mark += f", stopped at t_stop = {t_stop:.3g} s (grey): {why}"
     fig.suptitle(f"{ds.attrs.get('title', 'trajectory')}\n{verdict}: {mark}", fontsize="medium")
     return fig

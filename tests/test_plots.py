@@ -59,6 +59,12 @@ def make_store_dataset() -> xr.Dataset:
         v = v.fillna(np.nan) if v.dtype.kind == "f" else v
         units, long_name = METRIC_ATTRS[k]
         data[k] = v.transpose(*COORDS).assign_attrs(units=units, long_name=long_name)
+    for k in ("success", "held"):  # stored as uint8 flags, as the engine writes them
+        data[k] = (
+            data[k]
+            .astype(np.uint8)
+            .assign_attrs(flag_values=np.array([0, 1], np.uint8), flag_meanings="false true")
+        )
     data["status"].attrs.update(
         flag_values=np.array(list(K.STATUS_MEANINGS), np.uint8),
         flag_meanings=" ".join(K.STATUS_MEANINGS.values()),

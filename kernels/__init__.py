@@ -40,7 +40,12 @@ from ._integrate import (  # noqa: E402
     integrate_trajectory,
     n_steps_for,
 )
-from ._magnetic import bessel_gain, magnetic_potential, magnetic_torque  # noqa: E402
+from ._magnetic import (  # noqa: E402
+    bessel_gain,
+    bessel_gain_reference,
+    magnetic_potential,
+    magnetic_torque,
+)
 from ._models import ENVELOPE, EPD, EPD_PRINTED, FULL, MODELS, Model  # noqa: E402
 from ._params import PRESETS, RIG_FIELDS, ModelParams, RigParams, model_params  # noqa: E402
 from ._rk import RK4, ButcherTableau, rk_step  # noqa: E402
@@ -81,6 +86,7 @@ __all__ = [
     "Status",
     "Thresholds",
     "bessel_gain",
+    "bessel_gain_reference",
     "classify_equilibrium",
     "closed_loop",
     "eigenfrequencies_squared",

@@ -84,7 +84,13 @@ def fast_phase_rate(y: Array, p: ModelParams, i1, *, gain=bessel_gain) -> Array:
 
 
 def envelope_rhs(t, w: Array, p: ModelParams, i1, i2, *, gain=bessel_gain) -> Array:
-    """dw/dt of the averaged model in complex envelopes (module docstring), 4 reals on axis 0.
+    """dw/dt of the averaged model in complex envelopes, stacked on axis 0 (see
+    ``envelope_rhs_rows``)."""
+    return jnp.stack(envelope_rhs_rows(t, w, p, i1, i2, gain=gain))
+
+
+def envelope_rhs_rows(t, w, p: ModelParams, i1, i2, *, gain=bessel_gain) -> tuple:
+    """dw/dt of the averaged model in complex envelopes (module docstring), as 4 real rows.
 
     w = (Re w1, Im w1, Re w2, Im w2) in rad/s. The dry-friction direction w/|w| is smoothed to
     w/sqrt(|w|^2 + friction_eps^2), the average of the smooth sgn for |w| >> friction_eps.
@@ -102,13 +108,11 @@ def envelope_rhs(t, w: Array, p: ModelParams, i1, i2, *, gain=bessel_gain) -> Ar
     ka = W * p.alpha
     kb = 0.5 * W * p.beta
     dx, dy = x1 - x2, y1 - y2
-    return jnp.stack(
-        [
-            -g1 * x1 - om1 * y1 - ka * dx + kb * dy,
-            -g1 * y1 + om1 * x1 - ka * dy - kb * dx,
-            -g2 * x2 - om2 * y2 + ka * dx - kb * dy,
-            -g2 * y2 + om2 * x2 + ka * dy + kb * dx,
-        ]
+    return (
+        -g1 * x1 - om1 * y1 - ka * dx + kb * dy,
+        -g1 * y1 + om1 * x1 - ka * dy - kb * dx,
+        -g2 * x2 - om2 * y2 + ka * dx - kb * dy,
+        -g2 * y2 + om2 * x2 + ka * dy + kb * dx,
     )
 
 

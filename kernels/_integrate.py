@@ -95,22 +95,55 @@ class _Carry(NamedTuple):
     E0: jax.Array
 
 
-def closed_loop(model: Model, controller: Controller, p: ModelParams, g: Gains):
-    """f(t, y): the model's vector field with the currents of the controller, eq. (6)/(17)."""
+def closed_loop(model: Model, controller: Controller, p: ModelParams, g: Gains, rows=False):
+    """f(t, y): the model's vector field with the currents of the controller, eq. (6)/(17).
+
+    ``rows=True`` (models with ``rhs_rows``): y and f(t, y) are tuples of rows.
+    """
+    rhs = model.rhs_rows if rows else model.rhs
 
     def f(t, y):
         E, P, Q = model.observe(y, p)
         i1, i2 = controller.currents(t, E, P, Q, g)
-        return model.rhs(t, y, p, i1, i2)
+        return rhs(t, y, p, i1, i2)
 
     return f
+
+
+def _rk4_step(model, controller, p, g, t, y, dt):
+    """One RK4 step of the closed loop on the model's internal state (see ``_internal``)."""
+    rows = model.rhs_rows is not None
+    return rk_step(closed_loop(model, controller, p, g, rows=rows), t, y, dt, RK4)
+
+
+def _internal(model: Model, y):
+    """The state as the integrator carries it: a tuple of rows for models with ``rhs_rows``,
+    else the stacked (n_state, ...) array."""
+    return tuple(y[i] for i in range(model.n_state)) if model.rhs_rows is not None else y
+
+
+def _stacked(y):
+    return jnp.stack(y) if isinstance(y, tuple) else y
+
+
+def _all_finite(y):
+    if isinstance(y, tuple):
+        ok = jnp.isfinite(y[0])
+        for row in y[1:]:
+            ok = ok & jnp.isfinite(row)
+        return ok
+    return jnp.all(jnp.isfinite(y), axis=0)
+
+
+def _select(mask, a, b):
+    return jax.tree_util.tree_map(lambda u, v: jnp.where(mask, u, v), a, b)
 
 
 def _init_carry(model, controller, y0, p, g, th) -> _Carry:
     E, P, Q = model.observe(y0, p)
     i1, i2 = controller.currents(0.0, E, P, Q, g)
     s = controller.sign * P
-    finite = jnp.all(jnp.isfinite(y0), axis=0) & jnp.isfinite(E) & jnp.isfinite(P) & (E > 0)
+    finite = _all_finite(y0) & jnp.isfinite(E) & jnp.isfinite(P) & (E > 0)
     valid = model.amplitude(y0, p) <= th.phi_max
     singular = (jnp.abs(P) >= th.p_singular) if model.singular else jnp.zeros_like(finite)
     status = jnp.where(
@@ -143,14 +176,13 @@ def _init_carry(model, controller, y0, p, g, th) -> _Carry:
 
 def _step(model: Model, controller: Controller, dt: float, p, g, th, n, c: _Carry) -> _Carry:
     """Advance every trajectory of the batch by one RK4 step and update its metrics."""
-    f = closed_loop(model, controller, p, g)
-    t = jnp.asarray(n, c.y.dtype) * dt
-    y_new = rk_step(f, t, c.y, dt, RK4)
+    t = jnp.asarray(n, c.E0.dtype) * dt
+    y_new = _rk4_step(model, controller, p, g, t, c.y, dt)
     t_new = t + dt
     E, P, Q = model.observe(y_new, p)
     i1, i2 = controller.currents(t_new, E, P, Q, g)
     s = controller.sign * P
-    finite = jnp.all(jnp.isfinite(y_new), axis=0) & jnp.isfinite(E) & jnp.isfinite(P)
+    finite = _all_finite(y_new) & jnp.isfinite(E) & jnp.isfinite(P)
     valid = model.amplitude(y_new, p) <= th.phi_max
     take = c.active & finite & valid
     if model.singular:
@@ -174,7 +206,7 @@ def _step(model: Model, controller: Controller, dt: float, p, g, th, n, c: _Carr
     ).astype(c.status.dtype)
     stop = ~take | floor | lost_now | singular
     return _Carry(
-        y=jnp.where(take, y_new, c.y),
+        y=_select(take, y_new, c.y),
         active=c.active & ~stop,
         status=status,
         reached=reached,
@@ -201,7 +233,7 @@ def _step(model: Model, controller: Controller, dt: float, p, g, th, n, c: _Carr
 
 @partial(jax.jit, static_argnames=("model", "controller", "dt"))
 def _init(model, controller, dt, y0, p, g, th):
-    return _init_carry(model, controller, y0, p, g, th)
+    return _init_carry(model, controller, _internal(model, y0), p, g, th)
 
 
 @partial(jax.jit, static_argnames=("model", "controller", "dt"), donate_argnums=(6,))
@@ -346,23 +378,25 @@ def _scatter(final: _Carry, carry: _Carry, index: np.ndarray, slots: np.ndarray)
     if len(slots) == 0:
         return
     dest = index[slots]
-    for f_arr, c_arr in zip(final, carry, strict=True):
+    for f_arr, c_arr in zip(
+        jax.tree_util.tree_leaves(final), jax.tree_util.tree_leaves(carry), strict=True
+    ):
         f_arr[..., dest] = np.asarray(c_arr)[..., slots]
 
 
 @partial(jax.jit, static_argnames=("model", "controller", "dt", "save_every", "n_saves"))
 def _trajectory(model, controller, dt, save_every, n_saves, y0, p, g):
-    f = closed_loop(model, controller, p, g)
+    dtype = y0.dtype
 
     def inner(k, carry):
         n, y = carry
-        return n + 1, rk_step(f, jnp.asarray(n, y.dtype) * dt, y, dt, RK4)
+        return n + 1, _rk4_step(model, controller, p, g, jnp.asarray(n, dtype) * dt, y, dt)
 
     def outer(carry, _):
         carry = jax.lax.fori_loop(0, save_every, inner, carry)
-        return carry, carry[1]
+        return carry, _stacked(carry[1])
 
-    _, ys = jax.lax.scan(outer, (jnp.int32(0), y0), None, length=n_saves)
+    _, ys = jax.lax.scan(outer, (jnp.int32(0), _internal(model, y0)), None, length=n_saves)
     return jnp.concatenate([y0[None], ys], axis=0)
 
 

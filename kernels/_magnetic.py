@@ -20,9 +20,65 @@ def magnetic_torque(phi: Array, a: Array | float, b: Array | float) -> Array:
     return (2.0 * a / b) * jnp.exp(-(phi * phi) / b) * phi
 
 
-def bessel_gain(z: Array) -> Array:
-    """G(z) = e^-z [I0(z) - I1(z)], from the average of (3) over the fast phase (see docs).
+def bessel_gain_reference(z: Array) -> Array:
+    """G(z) = e^-z [I0(z) - I1(z)] from jax.scipy.special (i0e, i1e): the reference.
 
-    <cos(theta)^2 exp(-2 z cos(theta)^2)> = G(z) / 2; G(0) = 1, G(z) ~ 1/sqrt(2 pi) z^-3/2.
+    The fast-phase average of the torque (3): <cos(theta)^2 exp(-2 z cos(theta)^2)> = G(z)/2;
+    G(0) = 1 and G(z) ~ (2 pi z)^-1/2 / (2 z) for large z.
     """
     return i0e(z) - i1e(z)
+
+
+# G(z) (1 + z)^1.5 as a polynomial of degree 32 in u = (z - 8)/(z + 8) in [-1, 1), which maps
+# all of z >= 0: a Chebyshev least-squares fit on 12000 Chebyshev nodes (reference:
+# scipy.special i0e - i1e for z <= 64, the asymptotic series of e^-z I_nu(z) to 1/z^8 beyond),
+# converted to monomials (all |coefficients| < 1.3, so Horner's rule is well conditioned).
+# Measured relative error 3.5e-12 on 0 <= z <= 1e8. Horner's single-use chain also keeps
+# XLA from re-emitting shared subexpressions, which made a Clenshaw form 7x slower in the loop.
+_HORNER = (
+    0.2508107912317299,
+    -0.11342190498901464,
+    0.13942780166874097,
+    -0.17883535493933356,
+    0.24307167896797843,
+    -0.34023972577937006,
+    0.4359610800812903,
+    -0.3908892162904628,
+    -0.002445787980809855,
+    0.7085019054274675,
+    -1.0921986197056335,
+    0.3776384593904578,
+    0.9543096140699543,
+    -1.0544133364379422,
+    -0.5082385610947223,
+    1.2037753858645481,
+    0.338932178186797,
+    -1.1969162156712736,
+    -0.37939090955937405,
+    1.0909014207040824,
+    0.4926726301287663,
+    -0.8740513666968699,
+    -0.5342593950970648,
+    0.5748244919830476,
+    0.4412964858229643,
+    -0.28963748391950267,
+    -0.26500666983325544,
+    0.10280490794749497,
+    0.10912833615776002,
+    -0.02256633371088289,
+    -0.027571517084131802,
+    0.002259937218362659,
+    0.0032364341395792772,
+)
+
+
+def bessel_gain(z: Array) -> Array:
+    """G(z) = e^-z [I0(z) - I1(z)] for z >= 0, fast: one polynomial in (z - 8)/(z + 8)
+    (Horner) over (1 + z)^1.5; relative error below 1e-11 (tested against scipy)."""
+    z = jnp.maximum(z, 0.0)
+    u = (z - 8.0) / (z + 8.0)
+    acc = jnp.full_like(u, _HORNER[-1])
+    for c in _HORNER[-2::-1]:
+        acc = acc * u + c
+    zp1 = 1.0 + z
+    return acc / (zp1 * jnp.sqrt(zp1))

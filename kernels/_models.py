@@ -13,7 +13,7 @@ from dataclasses import dataclass
 
 import jax.numpy as jnp
 
-from ._averaged import envelope_rhs, epd_rhs
+from ._averaged import envelope_rhs, envelope_rhs_rows, epd_rhs
 from ._descriptors import epq_from_envelope, epq_from_state
 from ._full import full_rhs
 
@@ -28,6 +28,9 @@ class Model:
     observe: Callable
     amplitude: Callable
     singular: bool = False
+    #: same field returning a tuple of rows: the integrator then steps a tuple of (B,) arrays,
+    #: which keeps XLA from re-emitting shared subexpressions once per stacked row
+    rhs_rows: Callable | None = None
 
     @property
     def n_state(self) -> int:
@@ -67,6 +70,7 @@ ENVELOPE = Model(
     envelope_rhs,
     lambda w, p: epq_from_envelope(w),
     _envelope_amplitude,
+    rhs_rows=envelope_rhs_rows,
 )
 EPD = Model("epd", ("E", "P", "Delta"), epd_rhs, _epd_observe, _epd_amplitude, singular=True)
 #: (17) exactly as printed (with the Omega^2/E^2 erratum); for tests and comparisons only.

@@ -5,6 +5,7 @@ from __future__ import annotations
 from collections.abc import Callable
 from dataclasses import dataclass
 
+import jax
 import numpy as np
 
 
@@ -38,17 +39,24 @@ RK4 = ButcherTableau(
 )
 
 
+def _axpy(y, a, k):
+    return jax.tree_util.tree_map(lambda yl, kl: yl + a * kl, y, k)
+
+
 def rk_step(f: Callable, t, y, dt, tableau: ButcherTableau = RK4):
-    """One explicit RK step y(t) -> y(t + dt) of dy/dt = f(t, y); zero coefficients skipped."""
+    """One explicit RK step y(t) -> y(t + dt) of dy/dt = f(t, y); zero coefficients skipped.
+
+    y may be an array or any pytree of arrays (f returns the same structure).
+    """
     ks = []
     for i, ci in enumerate(tableau.c):
         yi = y
         for aij, kj in zip(tableau.a[i], ks, strict=False):
             if aij != 0.0:
-                yi = yi + (dt * aij) * kj
+                yi = _axpy(yi, dt * aij, kj)
         ks.append(f(t + ci * dt, yi))
     out = y
     for bi, ki in zip(tableau.b, ks, strict=True):
         if bi != 0.0:
-            out = out + (dt * bi) * ki
+            out = _axpy(out, dt * bi, ki)
     return out

@@ -188,8 +188,9 @@ def test_linearized_20_21_match_jacobian_of_17(mode, Delta, E, i1, i2):
     P'' - tr(J) P' + det(J) P = J12 b2 - J22 b1."""
     p = K.model_params(K.PRESETS["large"])
 
-    def field(x):
-        return K.epd_rhs(0.0, jnp.array([E, x[0], x[1]]), p, i1, i2)[1:]
+    def field(x):  # the exact G: this test checks the algebra of (20)-(21)
+        y = jnp.array([E, x[0], x[1]])
+        return K.epd_rhs(0.0, y, p, i1, i2, gain=K.bessel_gain_reference)[1:]
 
     x0 = jnp.array([0.0, Delta])
     J = jax.jacfwd(field)(x0)
@@ -211,7 +212,8 @@ def test_printed_21_magnetic_sign_would_fail():
     printed = float(c0.stiffness) - (float(c.stiffness) - float(c0.stiffness))
 
     def field(x):
-        return K.epd_rhs(0.0, jnp.array([E, x[0], x[1]]), p, i1, i2)[1:]
+        y = jnp.array([E, x[0], x[1]])
+        return K.epd_rhs(0.0, y, p, i1, i2, gain=K.bessel_gain_reference)[1:]
 
     J = jax.jacfwd(field)(jnp.array([0.0, 0.0]))
     det = float(J[0, 0] * J[1, 1] - J[0, 1] * J[1, 0])
@@ -261,3 +263,33 @@ def test_linearized_model_tracks_17_for_small_P():
     )
     assert np.abs(yf[:, 0]).max() < 0.2
     np.testing.assert_allclose(yl[:, 0], yf[:, 0], atol=0.1 * np.abs(yf[:, 0]).max())
+
+
+def test_fast_bessel_gives_the_same_labels_as_jax_scipy():
+    """Envelope model with the fast G against the same model with jax.scipy's i0e - i1e."""
+    from kernels import _averaged
+
+    p = K.model_params(K.PRESETS["small"], 1e-3)
+    r = np.random.default_rng(5)
+    n = 64
+    E, P, D = r.uniform(5, 40, n), r.uniform(-0.9, 0.9, n), r.uniform(0, 2 * np.pi, n)
+    w0 = K.envelope_from_epd(E, P, D)
+    g = K.Gains(i0=r.uniform(0.02, 0.5, n), eta=0.2)
+
+    def rows_ref(t, w, p, i1, i2):
+        return _averaged.envelope_rhs_rows(t, w, p, i1, i2, gain=K.bessel_gain_reference)
+
+    ref_model = K.Model(
+        "envelope_ref",
+        K.ENVELOPE.state_names,
+        K.ENVELOPE.rhs,
+        K.ENVELOPE.observe,
+        K.ENVELOPE.amplitude,
+        rhs_rows=rows_ref,
+    )
+    kw = dict(dt=0.05, t_end=20.0)
+    fast = K.integrate_metrics(K.ENVELOPE, K.Controller("feedback_decay"), w0, p, g, **kw)
+    ref = K.integrate_metrics(ref_model, K.Controller("feedback_decay"), w0, p, g, **kw)
+    np.testing.assert_array_equal(fast["success"], ref["success"])
+    assert 0 < fast["success"].mean() < 1
+    np.testing.assert_allclose(fast["t_reach"], ref["t_reach"], rtol=1e-8)

@@ -151,3 +151,19 @@ def test_bessel_gain_is_fast_phase_average(z):
         epsrel=1e-13,
     )[0] / (2 * np.pi)
     assert float(K.bessel_gain(z)) == pytest.approx(2 * avg, rel=1e-11)
+
+
+def test_fast_bessel_gain_error_bound():
+    """The fast G (one polynomial in (z-8)/(z+8)) is within 1e-11 relative of scipy's
+    i0e - i1e over the range the model reaches (z <= 64 is |phi| <= 2.4 rad for Table 2's b)
+    and keeps its asymptotic 1/(2 z sqrt(2 pi z)) behaviour far beyond."""
+    from scipy.special import i0e, i1e
+
+    z = np.concatenate([np.linspace(0, 1, 5001), np.linspace(1, 64, 50001)])
+    fast = np.asarray(K.bessel_gain(jnp.asarray(z)))
+    assert np.max(np.abs(fast / (i0e(z) - i1e(z)) - 1)) < 1e-11
+    ref = np.asarray(K.bessel_gain_reference(jnp.asarray(z)))
+    assert np.max(np.abs(ref / (i0e(z) - i1e(z)) - 1)) < 1e-12
+    big = np.array([1e3, 1e5, 1e7])
+    asym = (0.5 / big + 0.1875 / big**2) / np.sqrt(2 * np.pi * big)
+    np.testing.assert_allclose(np.asarray(K.bessel_gain(jnp.asarray(big))), asym, rtol=1e-6)

@@ -1,0 +1,379 @@
+"""`sweep run` and `sweep status`: chunked sweeps on Dask, written region by region to zarr.
+
+Flow of ``run_sweep``: validate (config, arguments, grid, what is at the store path) before
+anything is created; take the store's lock; write the template if the store is new (or
+replaced with --overwrite); read the ``done`` mask; submit one task per chunk whose block is
+not all done, each integrating its chunk (``evaluate_points``, padded to the chunk capacity so
+a worker compiles once) and writing its own region straight from the worker; the client only
+receives small summaries, for the progress bar and the final report.
+
+Results are independent of the number of workers, of the scheduler and of resumption: a chunk
+is always the same batch (same points, same padding), and the kernels' per-trajectory
+arithmetic never looks at other trajectories of the batch.
+"""
+
+from __future__ import annotations
+
+import logging
+import math
+import re
+import sys
+import time
+from dataclasses import dataclass, field
+from pathlib import Path
+from typing import Any, TextIO
+
+import numpy as np
+
+from .config import Config, ConfigError, load_config
+from .grid import Grid
+from .store import (
+    LOCK_NAME,
+    StoreLock,
+    check_layout,
+    chunks_done,
+    clear_store,
+    create_store,
+    inspect_store,
+    open_group,
+    read_done,
+    remove_partials,
+)
+
+# -- validation -------------------------------------------------------------------------------
+
+_ADDRESS = re.compile(r"^([a-z][a-z0-9+.-]*://)?[^\s:/]+(:\d+)?$|^[a-z]+://\S+$")
+
+
+def default_store(config_path: str | Path) -> Path:
+    """outputs/<config stem>.zarr (SPEC section 5)."""
+    return Path("outputs") / f"{Path(config_path).stem}.zarr"
+
+
+def check_scheduler(address: str | None) -> str | None:
+    if address is None:
+        return None
+    if not _ADDRESS.match(address.strip()):
+        raise ConfigError(
+            f"--scheduler = {address!r}: not a scheduler address; expected e.g. "
+            "tcp://127.0.0.1:8786"
+        )
+    return address.strip()
+
+
+def check_store_path(info, overwrite: bool, fingerprint: str) -> None:
+    """Refuse what must not be touched: a foreign path, or another config's store."""
+    path = str(info.path)
+    if info.kind == "foreign":
+        ours = info.path.is_dir() and (info.path / LOCK_NAME).exists()
+        if not (overwrite and ours):
+            raise ConfigError(
+                f"store {path!r} exists and is not a sweep store (no zarr.json with "
+                "config_sha256); refusing to write there; choose another path with -o"
+            )
+    if info.kind == "sweep" and not overwrite:
+        old = str(info.attrs.get("config_sha256"))
+        if old != fingerprint:
+            raise ConfigError(
+                f"store {path!r} holds config_sha256 {old[:16]}..., this config is "
+                f"{fingerprint[:16]}...; use --overwrite to replace it or -o for another store"
+            )
+
+
+# -- running ----------------------------------------------------------------------------------
+
+
+@dataclass
+class RunReport:
+    """What a run did: chunks and points computed, steps, time."""
+
+    store: Path
+    n_chunks: int
+    n_points: int
+    chunks_before: int = 0
+    computed: list[dict[str, Any]] = field(default_factory=list)
+    wall_s: float = 0.0
+    compute_wall_s: float = 0.0
+
+    @property
+    def chunks_computed(self) -> int:
+        return len(self.computed)
+
+    @property
+    def points_computed(self) -> int:
+        return sum(s["points"] for s in self.computed)
+
+    @property
+    def steps(self) -> int:
+        return sum(s["steps"] for s in self.computed)
+
+
+def _log(msg: str, stream: TextIO | None = None) -> None:
+    print(msg, file=stream or sys.stdout, flush=True)
+
+
+def _client(scheduler: str | None, workers: int, stack):
+    """A distributed Client: to ``scheduler`` or to a new LocalCluster of ``workers``."""
+    from distributed import Client, LocalCluster
+
+    if scheduler:
+        try:
+            client = Client(scheduler, timeout="20s")
+        except (OSError, TimeoutError) as err:
+            raise RuntimeError(f"cannot reach the Dask scheduler at {scheduler}: {err}") from None
+        return stack.enter_context(client)
+    cluster = stack.enter_context(
+        LocalCluster(
+            n_workers=workers,
+            threads_per_worker=1,
+            processes=True,
+            dashboard_address="127.0.0.1:0",  # no fixed port: runs side by side never clash
+            silence_logs=logging.ERROR,
+        )
+    )
+    return stack.enter_context(Client(cluster))
+
+
+def run_sweep(
+    cfg: Config,
+    store: str | Path,
+    *,
+    workers: int = 2,
+    scheduler: str | None = None,
+    overwrite: bool = False,
+    quiet: bool = False,
+    name: str = "",
+    client=None,
+) -> RunReport:
+    """run_sweep(cfg, store, *, workers, scheduler, overwrite, quiet) -> RunReport.
+
+    Creates or resumes the store and computes the chunks not yet done. Raises ConfigError
+    (nothing created or changed) for a bad grid, a foreign path, a store of another config
+    (unless ``overwrite``) or a store in use by another run. ``client``: an existing
+    distributed Client to use instead of starting one.
+    """
+    from contextlib import ExitStack
+
+    t_start = time.perf_counter()
+    store = Path(store)
+    if workers < 1:
+        raise ConfigError(f"--workers = {workers}: must be >= 1")
+    scheduler = check_scheduler(scheduler)
+    grid = Grid.from_config(cfg)
+    fingerprint = cfg.fingerprint()
+    info = inspect_store(store)
+    check_store_path(info, overwrite, fingerprint)
+    if info.kind == "sweep" and not overwrite:
+        check_layout(info, grid)
+
+    created_dir = False
+    with ExitStack() as stack:
+        if info.kind == "absent":
+            store.mkdir(parents=True, exist_ok=False)
+            created_dir = True
+        try:
+            stack.enter_context(StoreLock(store))
+        except BaseException:
+            if created_dir:
+                _remove_new_dir(store)
+            raise
+        # under the lock: the store cannot change behind our back any more
+        info = inspect_store(store)
+        check_store_path(info, overwrite, fingerprint)
+        fresh = info.kind in ("absent", "empty") or overwrite
+        if not fresh:
+            check_layout(info, grid)
+            done = read_done(store)
+            remove_partials(store)
+            todo = [int(c) for c in np.flatnonzero(~chunks_done(done, grid))]
+        else:
+            todo = list(grid.chunk_ids())
+        report = RunReport(store, grid.n_chunks, grid.size, grid.n_chunks - len(todo))
+        if not todo:
+            report.wall_s = time.perf_counter() - t_start
+            return report
+        try:
+            if client is None:
+                client = _client(scheduler, workers, stack)
+        except BaseException:
+            if created_dir:
+                _remove_new_dir(store)
+            raise
+        if fresh:
+            if info.kind != "absent":
+                clear_store(store)
+            create_store(store, cfg, grid, name)
+        _compute(client, cfg, grid, store, todo, report, quiet)
+    report.wall_s = time.perf_counter() - t_start
+    return report
+
+
+def _remove_new_dir(store: Path) -> None:
+    """Undo the mkdir of a store this run created (it holds at most our lock file)."""
+    (store / LOCK_NAME).unlink(missing_ok=True)
+    try:
+        store.rmdir()
+    except OSError:
+        pass
+
+
+def _compute(client, cfg, grid, store, todo, report, quiet) -> None:
+    from distributed import as_completed
+    from tqdm.auto import tqdm
+
+    from .tasks import JaxSetup, compute_chunk
+
+    client.register_plugin(JaxSetup())
+    n_todo_points = sum(grid.chunk_size(c) for c in todo)
+    n_workers = len(client.scheduler_info().get("workers", {}))
+    _log(
+        f"sweep run: {report.store}: {grid.size:,} points in {grid.n_chunks} chunks of "
+        f"{grid.chunks} ({report.chunks_before} already done); computing {len(todo)} chunks "
+        f"({n_todo_points:,} points) on {n_workers} workers"
+    )
+    target = str(Path(store).resolve())  # workers may run in another directory
+    key = cfg.fingerprint()[:12]
+    t0 = time.perf_counter()
+    futures = [
+        client.submit(compute_chunk, target, cfg, grid, c, key=f"chunk-{key}-{c}", pure=False)
+        for c in todo
+    ]
+    bar = tqdm(
+        total=n_todo_points,
+        unit="pt",
+        unit_scale=True,
+        desc="sweep run",
+        disable=quiet,
+        dynamic_ncols=True,
+        smoothing=0.1,
+        file=sys.stderr,
+    )
+    try:
+        for fut in as_completed(futures):
+            try:
+                summary = fut.result()
+            except Exception as err:
+                for f in futures:
+                    f.cancel()
+                raise RuntimeError(f"a chunk task failed: {type(err).__name__}: {err}") from err
+            report.computed.append(summary)
+            bar.update(summary["points"])
+            if quiet:
+                done = len(report.computed)
+                elapsed = time.perf_counter() - t0
+                _log(
+                    f"chunk {summary['chunk']} done: {summary['points']} points in "
+                    f"{summary['compute_s']:.1f} s ({done}/{len(todo)} chunks, "
+                    f"{elapsed:.0f} s elapsed)"
+                )
+            fut.release()
+    finally:
+        bar.close()
+    report.compute_wall_s = time.perf_counter() - t0
+
+
+# -- CLI --------------------------------------------------------------------------------------
+
+
+def cli_run(args) -> int:
+    """`sweep run CONFIG [-o STORE] [--workers N] [--scheduler ADDRESS] [--overwrite] [-q]`."""
+    cfg = load_config(args.config, args.overrides)
+    workers = args.workers if args.workers is not None else cfg.run.workers
+    store = Path(args.store) if args.store else default_store(args.config)
+    report = run_sweep(
+        cfg,
+        store,
+        workers=workers,
+        scheduler=args.scheduler,
+        overwrite=args.overwrite,
+        quiet=args.quiet,
+        name=Path(args.config).name,
+    )
+    if not report.computed:
+        _log(
+            f"sweep run: {store} is complete ({report.n_points:,} points, {report.n_chunks} "
+            "chunks); nothing to do"
+        )
+    else:
+        done = read_done(store)
+        n_done = int(np.count_nonzero(done))
+        rate = report.steps / report.compute_wall_s if report.compute_wall_s else math.nan
+        succ = sum(s["success"] for s in report.computed)
+        _log(
+            f"sweep run: computed {report.chunks_computed} chunks ({report.points_computed:,} "
+            f"points, {report.steps:.3e} trajectory-steps) in {report.wall_s:.1f} s "
+            f"({rate:.3e} steps/s); success {100 * succ / report.points_computed:.1f} % of them"
+        )
+        _log(f"sweep run: store {store}: {n_done:,} of {report.n_points:,} points done")
+    _log(f'open it with: xarray.open_zarr("{store}")')
+    return 0
+
+
+def cli_status(args) -> int:
+    """`sweep status STORE`: progress, fingerprint, model and law, success summary."""
+    print(status_text(args.store), end="")
+    return 0
+
+
+def status_text(store: str | Path) -> str:
+    """The report of `sweep status` as text (only done points enter the fractions)."""
+    info = inspect_store(store)
+    if info.kind != "sweep":
+        what = "does not exist" if info.kind == "absent" else "is not a sweep store"
+        raise ConfigError(f"store {str(store)!r} {what}; give the path of a `sweep run` store")
+    g = open_group(store)
+    coords = {d: np.asarray(g[d][...]) for d in info.dims}
+    grid = Grid(coords, info.chunks)
+    done = np.asarray(g["done"][...]) == 1
+    success = np.asarray(g["success"][...])
+    status = np.asarray(g["status"][...])
+    a = info.attrs
+    n_done = int(done.sum())
+    lines = [
+        f"store            {store}",
+        f"config_sha256    {a.get('config_sha256')}",
+        f"model            {a.get('model_form', a.get('model'))}, {a.get('magnets')} magnets",
+        f"control law      {a.get('control_law')} (target pendulum {a.get('target')})",
+        f"integrator       {a.get('integrator')}, dt = {a.get('dt')} s, t_end = "
+        f"{a.get('t_end')} s, {a.get('precision')}",
+        "grid             "
+        + " x ".join(f"{d} {n}" for d, n in zip(grid.dims, grid.shape, strict=True))
+        + f", chunks {grid.chunks}",
+        f"points           {n_done:,} / {grid.size:,} done ({100 * n_done / grid.size:.1f} %)",
+        f"chunks           {int(chunks_done(done.astype(np.uint8), grid).sum())} / "
+        f"{grid.n_chunks} done",
+    ]
+    if n_done:
+        frac = success[done].mean()
+        lines.append(f"success          {100 * frac:.1f} % of done points")
+        meanings = str(g["status"].attrs.get("flag_meanings", "")).split()
+        counts = np.bincount(status[done], minlength=len(meanings))
+        parts = [
+            f"{meanings[i] if i < len(meanings) else i} {100 * c / n_done:.1f} %"
+            for i, c in enumerate(counts)
+            if c
+        ]
+        lines.append("status           " + ", ".join(parts))
+        lines.append("")
+        lines.extend(_gain_table(grid, done, success))
+    else:
+        lines.append("success          - (no point done yet)")
+    return "\n".join(lines) + "\n"
+
+
+def _gain_table(grid: Grid, done: np.ndarray, success: np.ndarray) -> list[str]:
+    """Success (%) of done points by (i0, eta): rows i0, columns eta."""
+    axes = tuple(i for i, d in enumerate(grid.dims) if d not in ("i0", "eta"))
+    n = done.sum(axis=axes)
+    s = np.where(done, success, 0).sum(axis=axes)
+    i0, eta = grid.coords["i0"], grid.coords["eta"]
+    width = 9
+    head = "i0 (A) \\ eta".ljust(14) + "".join(f"{e:>{width}.4g}" for e in eta)
+    out = ["success by (i0, eta), % of done points:", head]
+    for r, g0 in enumerate(i0):
+        cells = [
+            f"{100 * s[r, c] / n[r, c]:>{width}.1f}" if n[r, c] else f"{'-':>{width}}"
+            for c in range(len(eta))
+        ]
+        out.append(f"{g0:<14.4g}" + "".join(cells))
+    return out

@@ -1,0 +1,457 @@
+"""The sweep engine end to end: store schema, invariance, resume after SIGKILL, a real Dask
+cluster, and the refusals (another config, a store in use) that must leave the store as it was.
+
+One small grid (360 points, t_end = 3 s) is computed once as the reference; every other path
+(1 worker, other chunks, killed and resumed, external scheduler) must reproduce it exactly.
+"""
+
+from __future__ import annotations
+
+import hashlib
+import json
+import os
+import re
+import shutil
+import signal
+import subprocess
+import sys
+import time
+from pathlib import Path
+
+import numpy as np
+import pytest
+import xarray as xr
+
+import kernels as K
+from sweep import cli
+from sweep.batch import evaluate_points
+from sweep.config import CORE_DIMS, DIM_ATTRS, load_config
+from sweep.engine import run_sweep, status_text
+from sweep.grid import Grid
+from sweep.store import LOCK_NAME, VARIABLES, read_done
+
+REPO = Path(__file__).resolve().parents[1]
+BIN = Path(sys.executable).parent
+
+CONFIG = """\
+[model]
+kind = "full"
+magnets = "small"
+
+[control]
+law = "feedback_decay"
+
+[integrator]
+dt = 1e-3
+t_end = 3.0
+
+[grid]
+E0 = [8.0, 16.0, 24.0, 32.0]
+P0 = [-0.6, 0.0, 0.6]
+Delta0 = {start = 0.0, stop = 6.283185307179586, num = 10, endpoint = false}
+i0 = [0.1, 0.35]
+eta = [0.2, 1.0]
+
+[run]
+chunk_points = 12
+"""
+N_POINTS = 4 * 3 * 10 * 2 * 2
+N_CHUNKS = 4 * 3 * 4  # chunks (1, 1, 3, 2, 2): Delta0 in blocks 3, 3, 3, 1 (an edge chunk)
+
+
+def _env() -> dict[str, str]:
+    env = dict(os.environ)
+    env["PYTHONPATH"] = os.pathsep.join([str(REPO), env.get("PYTHONPATH", "")])
+    env.setdefault("JAX_PLATFORMS", "cpu")
+    return env
+
+
+def sweep_cli(*args: str, cwd: Path, timeout: float = 180) -> subprocess.CompletedProcess:
+    """The real CLI in a subprocess."""
+    return subprocess.run(
+        [sys.executable, "-m", "sweep.cli", *args],
+        cwd=cwd,
+        env=_env(),
+        capture_output=True,
+        text=True,
+        timeout=timeout,
+    )
+
+
+def snapshot(path: Path) -> dict[str, tuple[int, int, str]]:
+    """Every file of a store: size, mtime (ns) and content hash."""
+    out = {}
+    for p in sorted(path.rglob("*")):
+        if p.is_file():
+            st = p.stat()
+            out[str(p.relative_to(path))] = (
+                st.st_size,
+                st.st_mtime_ns,
+                hashlib.sha256(p.read_bytes()).hexdigest(),
+            )
+    return out
+
+
+def data_of(store: Path) -> dict[str, np.ndarray]:
+    ds = xr.open_zarr(store)
+    return {v: ds[v].values for v in VARIABLES}
+
+
+def assert_same_data(a: Path, b: Path) -> None:
+    da, db = data_of(a), data_of(b)
+    for v in VARIABLES:
+        np.testing.assert_array_equal(da[v], db[v], err_msg=v, strict=True)
+
+
+@pytest.fixture(scope="module")
+def work(tmp_path_factory) -> Path:
+    d = tmp_path_factory.mktemp("engine")
+    (d / "small.toml").write_text(CONFIG)
+    return d
+
+
+@pytest.fixture(scope="module")
+def cfg(work):
+    return load_config(work / "small.toml")
+
+
+@pytest.fixture(scope="module")
+def reference(work, cfg) -> Path:
+    """The uninterrupted run: 2 local workers, in process."""
+    store = work / "reference.zarr"
+    report = run_sweep(cfg, store, workers=2, quiet=True, name="small.toml")
+    assert report.chunks_computed == N_CHUNKS
+    assert report.points_computed == N_POINTS
+    return store
+
+
+# -- schema and values ------------------------------------------------------------------------
+
+
+def test_round_trip_schema_and_values(reference, cfg):
+    ds = xr.open_zarr(reference)
+    assert tuple(ds.dims) == CORE_DIMS
+    for v in VARIABLES:
+        assert ds[v].dims == CORE_DIMS, v
+        assert "units" in ds[v].attrs and "long_name" in ds[v].attrs, v
+    assert set(ds.data_vars) == {*K.METRIC_NAMES, "done"}
+    coords = cfg.grid_coords()
+    for d in CORE_DIMS:
+        assert ds[d].dtype == np.float64
+        np.testing.assert_array_equal(ds[d].values, coords[d])
+        assert (ds[d].attrs["units"], ds[d].attrs["long_name"]) == DIM_ATTRS[d]
+    assert ds.status.attrs["flag_values"] == [int(s) for s in K.STATUS_MEANINGS]
+    assert ds.status.attrs["flag_meanings"].split() == list(K.STATUS_MEANINGS.values())
+    for v in ("held", "success", "done", "status"):
+        assert ds[v].dtype == np.uint8, v
+    a = ds.attrs
+    assert a["config_sha256"] == cfg.fingerprint()
+    assert load_config_text(a["config"]).fingerprint() == cfg.fingerprint()
+    for key in ("software_version", "title", "source", "history", "Conventions"):
+        assert isinstance(a[key], str) and a[key], key
+    assert (a["model"], a["control_law"]) == ("full", "feedback_decay")
+    assert (a["dt"], a["t_end"], a["precision"]) == (1e-3, 3.0, "float64")
+    assert np.all(ds.done.values == 1)
+
+    # the values are those of a direct evaluate_points call on all points in one batch
+    mesh = np.meshgrid(*coords.values(), indexing="ij")
+    points = {d: m.reshape(-1) for d, m in zip(coords, mesh, strict=True)}
+    direct = evaluate_points(cfg, points)
+    shape = tuple(len(v) for v in coords.values())
+    for name in K.METRIC_NAMES:
+        want = np.asarray(direct[name]).astype(VARIABLES[name][0]).reshape(shape)
+        np.testing.assert_array_equal(ds[name].values, want, err_msg=name, strict=True)
+    assert 0 < ds.success.values.mean() < 1  # a map with both labels
+
+    # labeled data that .plot() understands
+    import matplotlib
+
+    matplotlib.use("Agg")
+    art = ds.success.sel(i0=0.35, eta=0.2, P0=0.0).plot(x="E0", y="Delta0")
+    assert art.axes.get_xlabel().startswith("initial excitation")
+    matplotlib.pyplot.close("all")
+
+
+def load_config_text(text: str):
+    import tomllib
+
+    from sweep.config import config_from_dict
+
+    return config_from_dict(tomllib.loads(text))
+
+
+# -- invariance -------------------------------------------------------------------------------
+
+
+def test_one_worker_and_other_chunks_give_identical_data(work, cfg, reference):
+    one = work / "one_worker.zarr"
+    report = run_sweep(cfg, one, workers=1, quiet=True)
+    assert report.chunks_computed == N_CHUNKS
+    assert_same_data(reference, one)
+
+    other = work / "chunks40.zarr"
+    r = sweep_cli(
+        "run", "small.toml", "-o", other.name, "--set", "run.chunk_points=40", "-q", cwd=work
+    )
+    assert r.returncode == 0, r.stderr
+    assert xr.open_zarr(other).done.encoding["chunks"] == (1, 1, 10, 2, 2)
+    assert_same_data(reference, other)
+
+
+def test_status_reports_progress_and_success_table(reference):
+    text = status_text(reference)
+    assert f"{N_POINTS:,} / {N_POINTS:,} done" in text
+    assert f"{N_CHUNKS} / {N_CHUNKS} done" in text
+    assert "feedback_decay" in text and "config_sha256" in text
+    assert "success by (i0, eta)" in text
+    succ = xr.open_zarr(reference).success.values
+    assert f"success          {100 * succ.mean():.1f} %" in text
+    # the (i0, eta) table: one row per i0, one column per eta
+    row = next(line for line in text.splitlines() if line.startswith("0.35 "))
+    want = 100 * succ[:, :, :, 1, 0].mean()
+    assert f"{want:.1f}" == row.split()[1]
+
+
+# -- resume after SIGKILL ---------------------------------------------------------------------
+
+
+def _chunks_done(store: Path, grid: Grid) -> int:
+    try:
+        done = read_done(store)
+    except Exception:  # the template is not there yet
+        return 0
+    return sum(bool(np.all(done[r] == 1)) for _, r in grid.iter_regions())
+
+
+READY_RUNNER = """
+import sys
+from sweep import cli, engine  # everything imported before the signal
+print("ready", flush=True)
+sys.stdin.readline()
+sys.exit(cli.main(sys.argv[1:]))
+"""
+
+
+def test_sigkill_then_resume_is_identical_and_computes_only_the_rest(work, cfg, reference):
+    store = work / "killed.zarr"
+    grid = Grid.from_config(cfg)
+    # a second `sweep run` of the same store, imported and waiting: it runs on "go"
+    second = subprocess.Popen(
+        [sys.executable, "-c", READY_RUNNER, "run", "small.toml", "-o", store.name],
+        cwd=work,
+        env=_env(),
+        stdin=subprocess.PIPE,
+        stdout=subprocess.PIPE,
+        stderr=subprocess.PIPE,
+        text=True,
+    )
+    assert second.stdout.readline().strip() == "ready"
+    log = open(work / "killed.log", "w")
+    proc = subprocess.Popen(  # one worker: slower, and the resume runs with two
+        [
+            sys.executable,
+            "-m",
+            "sweep.cli",
+            "run",
+            "small.toml",
+            "-o",
+            store.name,
+            "-q",
+            "--workers=1",
+        ],
+        cwd=work,
+        env=_env(),
+        stdout=log,
+        stderr=subprocess.STDOUT,
+        start_new_session=True,  # its own process group: the kill takes its workers too
+    )
+    try:
+        deadline = time.monotonic() + 120
+        while _chunks_done(store, grid) < 2:
+            assert proc.poll() is None, "the run ended before it could be killed"
+            assert time.monotonic() < deadline, "no chunk done in 120 s"
+            time.sleep(0.01)
+        # the second run on the store the first one is writing: refused with exit 2
+        _, err = second.communicate("go\n", timeout=60)
+        assert proc.poll() is None, "the first run ended before the second one tried"
+        os.killpg(proc.pid, signal.SIGKILL)
+        assert second.returncode == 2, err
+        assert "in use by another" in err and len(err.strip().splitlines()) == 1, err
+    finally:
+        if second.poll() is None:
+            second.kill()
+            second.wait(timeout=30)
+        if proc.poll() is None:
+            os.killpg(proc.pid, signal.SIGKILL)
+        proc.wait(timeout=30)
+        log.close()
+    _wait_group_gone(proc.pid)
+    assert proc.returncode == -signal.SIGKILL
+
+    n_before = _chunks_done(store, grid)
+    assert 2 <= n_before < N_CHUNKS, f"{n_before} chunks done at the kill"
+    text = status_text(store)
+    assert f"{n_before} / {N_CHUNKS} done" in text
+
+    r = sweep_cli("run", "small.toml", "-o", store.name, "-q", cwd=work)
+    assert r.returncode == 0, r.stderr
+    m = re.search(r"\((\d+) already done\); computing (\d+) chunks", r.stdout)
+    assert m, r.stdout
+    assert (int(m[1]), int(m[2])) == (n_before, N_CHUNKS - n_before)
+    assert len(re.findall(r"^chunk \d+ done", r.stdout, re.M)) == N_CHUNKS - n_before
+    assert not list(store.rglob("*.partial"))
+    assert_same_data(reference, store)
+
+    # and once finished, a rerun does nothing and changes nothing
+    before = snapshot(store)
+    r = sweep_cli("run", "small.toml", "-o", store.name, cwd=work)
+    assert r.returncode == 0 and "nothing to do" in r.stdout
+    assert snapshot(store) == before
+
+
+def _wait_group_gone(pgid: int, timeout: float = 30) -> None:
+    deadline = time.monotonic() + timeout
+    while time.monotonic() < deadline:
+        try:
+            os.killpg(pgid, 0)
+        except ProcessLookupError:
+            return
+        time.sleep(0.1)
+    os.killpg(pgid, signal.SIGKILL)
+    raise AssertionError(f"processes of group {pgid} outlived the kill")
+
+
+# -- refusals ---------------------------------------------------------------------------------
+
+
+def test_other_config_is_refused_and_nothing_changes(work, reference, capsys):
+    store = work / "mismatch.zarr"
+    shutil.copytree(reference, store)
+    before = snapshot(store)
+    rc = cli.main(["run", str(work / "small.toml"), "-o", str(store), "--set", "control.A=0.1"])
+    err = capsys.readouterr().err
+    assert rc == 2
+    assert len(err.strip().splitlines()) == 1 and "config_sha256" in err and "--overwrite" in err
+    assert snapshot(store) == before
+
+
+def test_store_in_use_is_refused_and_no_stale_lock_after_sigkill(work, reference, capsys):
+    store = work / "busy.zarr"
+    shutil.copytree(reference, store)
+    before = snapshot(store)
+    holder = subprocess.Popen(
+        [
+            sys.executable,
+            "-c",
+            "import sys, time; from sweep.store import StoreLock; "
+            "StoreLock(sys.argv[1]).acquire(); print('locked', flush=True); time.sleep(600)",
+            str(store),
+        ],
+        env=_env(),
+        stdout=subprocess.PIPE,
+        text=True,
+    )
+    try:
+        assert holder.stdout.readline().strip() == "locked"
+        rc = cli.main(["run", str(work / "small.toml"), "-o", str(store)])
+        err = capsys.readouterr().err
+        assert rc == 2 and "in use by another" in err, err
+        assert snapshot(store) == before
+    finally:
+        holder.send_signal(signal.SIGKILL)
+        holder.wait(timeout=30)
+    # the kernel dropped the lock with its holder: a run proceeds (nothing to do here)
+    rc = cli.main(["run", str(work / "small.toml"), "-o", str(store)])
+    out = capsys.readouterr().out
+    assert rc == 0 and "nothing to do" in out
+    assert snapshot(store) == before
+    assert (store / LOCK_NAME).exists()
+
+
+def test_bad_input_creates_nothing(work, capsys):
+    store = work / "never.zarr"
+    rc = cli.main(["run", str(work / "small.toml"), "-o", str(store), "--set", "grid.P0=[2.0]"])
+    assert rc == 2 and "P0" in capsys.readouterr().err
+    rc = cli.main(["run", str(work / "small.toml"), "-o", str(store), "--workers", "0"])
+    assert rc == 2 and "--workers" in capsys.readouterr().err
+    rc = cli.main(["run", str(work / "small.toml"), "-o", str(store), "--scheduler", "not an addr"])
+    assert rc == 2 and "--scheduler" in capsys.readouterr().err
+    assert not store.exists()
+    foreign = work / "foreign"
+    foreign.mkdir()
+    (foreign / "notes.txt").write_text("mine")
+    rc = cli.main(["run", str(work / "small.toml"), "-o", str(foreign), "--overwrite"])
+    assert rc == 2 and "not a sweep store" in capsys.readouterr().err
+    assert sorted(p.name for p in foreign.iterdir()) == ["notes.txt"]
+    rc = cli.main(["status", str(store)])
+    assert rc == 2 and "does not exist" in capsys.readouterr().err
+
+
+# -- an external Dask cluster -----------------------------------------------------------------
+
+
+@pytest.fixture
+def dask_cluster(tmp_path):
+    """`dask scheduler` and two `dask worker` processes (1 thread each), killed afterwards."""
+    sched_file = tmp_path / "scheduler.json"
+    procs: list[subprocess.Popen] = []
+    logs = []
+
+    def start(*args):
+        log = open(tmp_path / f"dask{len(procs)}.log", "w")
+        logs.append(log)
+        procs.append(
+            subprocess.Popen(
+                [str(BIN / "dask"), *args],
+                cwd=tmp_path,
+                env=_env(),
+                stdout=log,
+                stderr=subprocess.STDOUT,
+                start_new_session=True,
+            )
+        )
+
+    try:
+        start(
+            "scheduler", "--host", "127.0.0.1", "--port", "0", "--no-dashboard",
+            "--scheduler-file", str(sched_file),
+        )  # fmt: skip
+        deadline = time.monotonic() + 60
+        while not sched_file.exists() or not sched_file.read_text().strip():
+            assert time.monotonic() < deadline, "the scheduler did not start"
+            time.sleep(0.1)
+        address = json.loads(sched_file.read_text())["address"]
+        for _ in range(2):
+            start(
+                "worker", "--scheduler-file", str(sched_file), "--nthreads", "1",
+                "--no-dashboard", "--death-timeout", "60",
+            )  # fmt: skip
+        from distributed import Client
+
+        with Client(address, timeout="30s") as c:
+            c.wait_for_workers(2, timeout=60)
+        yield address
+    finally:
+        for p in reversed(procs):
+            try:
+                os.killpg(p.pid, signal.SIGTERM)
+            except ProcessLookupError:
+                pass
+        for p in reversed(procs):
+            try:
+                p.wait(timeout=15)
+            except subprocess.TimeoutExpired:
+                os.killpg(p.pid, signal.SIGKILL)
+                p.wait(timeout=15)
+        for log in logs:
+            log.close()
+
+
+def test_external_scheduler_gives_the_same_data(work, reference, dask_cluster):
+    store = work / "cluster.zarr"
+    r = sweep_cli("run", "small.toml", "-o", store.name, "--scheduler", dask_cluster, cwd=work)
+    assert r.returncode == 0, r.stdout + r.stderr
+    assert f"computing {N_CHUNKS} chunks" in r.stdout, r.stdout
+    assert "on 2 workers" in r.stdout, r.stdout
+    assert "xarray.open_zarr" in r.stdout, r.stdout
+    assert_same_data(reference, store)

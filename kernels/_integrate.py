@@ -89,10 +89,9 @@ class _Carry(NamedTuple):
     i_peak: jax.Array
     coil_energy: jax.Array
     t_stop: jax.Array
-    s_prev: jax.Array
-    E_prev: jax.Array
-    I2_prev: jax.Array
     E0: jax.Array
+    i1: jax.Array  # currents at the carried state: stage 1 of the next step reuses them
+    i2: jax.Array
 
 
 def closed_loop(model: Model, controller: Controller, p: ModelParams, g: Gains, rows=False):
@@ -110,10 +109,17 @@ def closed_loop(model: Model, controller: Controller, p: ModelParams, g: Gains, 
     return f
 
 
-def _rk4_step(model, controller, p, g, t, y, dt):
-    """One RK4 step of the closed loop on the model's internal state (see ``_internal``)."""
+def _rk4_step(model, controller, p, g, t, y, dt, currents=None):
+    """One RK4 step of the closed loop on the model's internal state (see ``_internal``).
+
+    ``currents``: (i1, i2) already known at (t, y); stage 1 then skips the observation.
+    """
     rows = model.rhs_rows is not None
-    return rk_step(closed_loop(model, controller, p, g, rows=rows), t, y, dt, RK4)
+    f = closed_loop(model, controller, p, g, rows=rows)
+    k1 = None
+    if currents is not None:
+        k1 = (model.rhs_rows if rows else model.rhs)(t, y, p, *currents)
+    return rk_step(f, t, y, dt, RK4, k1=k1)
 
 
 def _internal(model: Model, y):
@@ -167,17 +173,16 @@ def _init_carry(model, controller, y0, p, g, th) -> _Carry:
         i_peak=jnp.maximum(jnp.abs(i1), jnp.abs(i2)),
         coil_energy=zero,
         t_stop=zero,
-        s_prev=s,
-        E_prev=E,
-        I2_prev=i1 * i1 + i2 * i2,
         E0=E,
+        i1=i1,
+        i2=i2,
     )
 
 
 def _step(model: Model, controller: Controller, dt: float, p, g, th, n, c: _Carry) -> _Carry:
     """Advance every trajectory of the batch by one RK4 step and update its metrics."""
     t = jnp.asarray(n, c.E0.dtype) * dt
-    y_new = _rk4_step(model, controller, p, g, t, c.y, dt)
+    y_new = _rk4_step(model, controller, p, g, t, c.y, dt, currents=(c.i1, c.i2))
     t_new = t + dt
     E, P, Q = model.observe(y_new, p)
     i1, i2 = controller.currents(t_new, E, P, Q, g)
@@ -189,10 +194,12 @@ def _step(model: Model, controller: Controller, dt: float, p, g, th, n, c: _Carr
         singular = take & (jnp.abs(P) >= th.p_singular)
     else:
         singular = jnp.zeros_like(take)
+    # P_end, E_end and (i1, i2) of the carry belong to the last step taken (time t)
+    s_prev = controller.sign * c.P_end
     new_reach = take & ~c.reached & (s >= th.s_reach)
-    frac = jnp.clip((th.s_reach - c.s_prev) / (s - c.s_prev), 0.0, 1.0)
+    frac = jnp.clip((th.s_reach - s_prev) / (s - s_prev), 0.0, 1.0)
     t_reach = jnp.where(new_reach, t + frac * dt, c.t_reach)
-    E_reach = jnp.where(new_reach, (c.E_prev + frac * (E - c.E_prev)) / c.E0, c.E_reach)
+    E_reach = jnp.where(new_reach, (c.E_end + frac * (E - c.E_end)) / c.E0, c.E_reach)
     reached = c.reached | new_reach
     lost_now = take & reached & (s < th.s_hold)
     I2 = i1 * i1 + i2 * i2
@@ -221,13 +228,14 @@ def _step(model: Model, controller: Controller, dt: float, p, g, th, n, c: _Carr
             take, jnp.maximum(c.i_peak, jnp.maximum(jnp.abs(i1), jnp.abs(i2))), c.i_peak
         ),
         coil_energy=jnp.where(
-            take, c.coil_energy + (0.5 * dt) * p.R * (c.I2_prev + I2), c.coil_energy
+            take,
+            c.coil_energy + (0.5 * dt) * p.R * (c.i1 * c.i1 + c.i2 * c.i2 + I2),
+            c.coil_energy,
         ),
         t_stop=jnp.where(take, t_new, c.t_stop),
-        s_prev=jnp.where(take, s, c.s_prev),
-        E_prev=jnp.where(take, E, c.E_prev),
-        I2_prev=jnp.where(take, I2, c.I2_prev),
         E0=c.E0,
+        i1=jnp.where(take, i1, c.i1),
+        i2=jnp.where(take, i2, c.i2),
     )
 
 

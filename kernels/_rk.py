@@ -43,13 +43,16 @@ def _axpy(y, a, k):
     return jax.tree_util.tree_map(lambda yl, kl: yl + a * kl, y, k)
 
 
-def rk_step(f: Callable, t, y, dt, tableau: ButcherTableau = RK4):
+def rk_step(f: Callable, t, y, dt, tableau: ButcherTableau = RK4, k1=None):
     """One explicit RK step y(t) -> y(t + dt) of dy/dt = f(t, y); zero coefficients skipped.
 
-    y may be an array or any pytree of arrays (f returns the same structure).
+    y may be an array or any pytree of arrays (f returns the same structure). ``k1`` is
+    f(t, y) when the caller already has it (first-same-as-last bookkeeping).
     """
-    ks = []
+    ks = [] if k1 is None else [k1]
     for i, ci in enumerate(tableau.c):
+        if i < len(ks):
+            continue
         yi = y
         for aij, kj in zip(tableau.a[i], ks, strict=False):
             if aij != 0.0:

@@ -19,6 +19,7 @@ import math
 import re
 import sys
 import time
+import uuid
 from dataclasses import dataclass, field
 from pathlib import Path
 from typing import Any, TextIO
@@ -61,7 +62,7 @@ def check_scheduler(address: str | None) -> str | None:
     return address.strip()
 
 
-def check_store_path(info, overwrite: bool, fingerprint: str) -> None:
+def check_store_path(info, overwrite: bool, fingerprint: str, cfg: Config | None = None) -> None:
     """Refuse what must not be touched: a foreign path, or another config's store."""
     path = str(info.path)
     if info.kind == "foreign":
@@ -74,10 +75,45 @@ def check_store_path(info, overwrite: bool, fingerprint: str) -> None:
     if info.kind == "sweep" and not overwrite:
         old = str(info.attrs.get("config_sha256"))
         if old != fingerprint:
+            diff = config_diff(info.attrs.get("config", ""), cfg) if cfg is not None else ""
             raise ConfigError(
                 f"store {path!r} holds config_sha256 {old[:16]}..., this config is "
-                f"{fingerprint[:16]}...; use --overwrite to replace it or -o for another store"
+                f"{fingerprint[:16]}...{diff}; use --overwrite to replace it or -o for "
+                "another store"
             )
+
+
+def _flatten(data: dict, prefix: str = "") -> dict[str, Any]:
+    out: dict[str, Any] = {}
+    for k, v in data.items():
+        key = f"{prefix}{k}"
+        if isinstance(v, dict) and not {"start", "stop", "num"} <= set(v):
+            out.update(_flatten(v, key + "."))
+        else:
+            out[key] = v
+    return out
+
+
+def config_diff(stored_toml: str, cfg: Config, limit: int = 3) -> str:
+    """' (differs in a.b: old -> new, ...)' between a store's config text and cfg, or ''."""
+    import tomllib
+
+    from .config import config_from_dict
+
+    try:
+        old = config_from_dict(tomllib.loads(stored_toml)).model_dump(mode="json")
+    except Exception:
+        return ""
+    new = cfg.model_dump(mode="json")
+    for d in (old, new):
+        d.get("run", {}).pop("workers", None)
+    a, b = _flatten(old), _flatten(new)
+    keys = [k for k in sorted(a.keys() | b.keys()) if a.get(k) != b.get(k)]
+    if not keys:
+        return ""
+    parts = [f"{k}: {a.get(k)!r} -> {b.get(k)!r}" for k in keys[:limit]]
+    more = f" and {len(keys) - limit} more" if len(keys) > limit else ""
+    return f" (differs in {', '.join(parts)}{more})"
 
 
 # -- running ----------------------------------------------------------------------------------
@@ -162,7 +198,7 @@ def run_sweep(
     grid = Grid.from_config(cfg)
     fingerprint = cfg.fingerprint()
     info = inspect_store(store)
-    check_store_path(info, overwrite, fingerprint)
+    check_store_path(info, overwrite, fingerprint, cfg)
     if info.kind == "sweep" and not overwrite:
         check_layout(info, grid)
 
@@ -179,7 +215,7 @@ def run_sweep(
             raise
         # under the lock: the store cannot change behind our back any more
         info = inspect_store(store)
-        check_store_path(info, overwrite, fingerprint)
+        check_store_path(info, overwrite, fingerprint, cfg)
         fresh = info.kind in ("absent", "empty") or overwrite
         if not fresh:
             check_layout(info, grid)
@@ -232,7 +268,7 @@ def _compute(client, cfg, grid, store, todo, report, quiet) -> None:
         f"({n_todo_points:,} points) on {n_workers} workers"
     )
     target = str(Path(store).resolve())  # workers may run in another directory
-    key = cfg.fingerprint()[:12]
+    key = f"{cfg.fingerprint()[:8]}-{uuid.uuid4().hex[:8]}"  # never reuse another run's task
     t0 = time.perf_counter()
     futures = [
         client.submit(compute_chunk, target, cfg, grid, c, key=f"chunk-{key}-{c}", pure=False)

@@ -332,6 +332,7 @@ def test_other_config_is_refused_and_nothing_changes(work, reference, capsys):
     err = capsys.readouterr().err
     assert rc == 2
     assert len(err.strip().splitlines()) == 1 and "config_sha256" in err and "--overwrite" in err
+    assert "differs in control.A: 0.0 -> 0.1" in err, err
     assert snapshot(store) == before
 
 

@@ -11,8 +11,6 @@ from typing import NamedTuple
 import jax.numpy as jnp
 from jax import Array
 
-#: floor under sqrt(E11 E22) in Q (rad^4/s^4): keeps Q finite when a pendulum is at rest.
-Q_FLOOR = 1e-300
 
 
 class EnergyMatrix(NamedTuple):
@@ -34,11 +32,13 @@ def energy_matrix(phi1, v1, phi2, v2, Omega) -> EnergyMatrix:
 def epq_from_energy_matrix(m: EnergyMatrix) -> tuple[Array, Array, Array]:
     """(E, P, Q) of eq. (13): E = E11 + E22, P = (E11 - E22)/E, Q = E12/sqrt(E11 E22).
 
-    Q is clipped to [-1, 1] and finite for a pendulum at rest (the floor Q_FLOOR).
+    Q is clipped to [-1, 1] and finite for a pendulum at rest (E11 E22 is floored at the
+    smallest normal number of its dtype).
     """
     E = m.E11 + m.E22
     P = (m.E11 - m.E22) / E
-    Q = m.E12 / jnp.sqrt(jnp.maximum(m.E11 * m.E22, Q_FLOOR))
+    prod = m.E11 * m.E22
+    Q = m.E12 / jnp.sqrt(jnp.maximum(prod, jnp.finfo(jnp.result_type(prod)).tiny))
     return E, P, jnp.clip(Q, -1.0, 1.0)
 
 

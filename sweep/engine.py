@@ -200,13 +200,17 @@ def run_sweep(
     info = inspect_store(store)
     check_store_path(info, overwrite, fingerprint, cfg)
     if info.kind == "sweep" and not overwrite:
-        check_layout(info, grid)
+        check_layout(info, grid)  # same config, other layout: only a damaged store
 
     created_dir = False
     with ExitStack() as stack:
         if info.kind == "absent":
-            store.mkdir(parents=True, exist_ok=False)
-            created_dir = True
+            store.parent.mkdir(parents=True, exist_ok=True)
+            try:
+                store.mkdir()
+                created_dir = True
+            except FileExistsError:  # another run made it a moment ago: the lock decides
+                pass
         try:
             stack.enter_context(StoreLock(store))
         except BaseException:
@@ -216,9 +220,14 @@ def run_sweep(
         # under the lock: the store cannot change behind our back any more
         info = inspect_store(store)
         check_store_path(info, overwrite, fingerprint, cfg)
-        fresh = info.kind in ("absent", "empty") or overwrite
-        if not fresh:
+        if info.kind == "sweep" and not overwrite:
             check_layout(info, grid)
+        # --overwrite replaces what is not this config's store; this config's store resumes
+        fresh = info.kind in ("absent", "empty", "foreign") or (
+            info.attrs.get("config_sha256") != fingerprint
+            or (info.shape, info.chunks, info.dims) != (grid.shape, grid.chunks, grid.dims)
+        )
+        if not fresh:
             done = read_done(store)
             remove_partials(store)
             todo = [int(c) for c in np.flatnonzero(~chunks_done(done, grid))]
@@ -261,7 +270,9 @@ def _compute(client, cfg, grid, store, todo, report, quiet) -> None:
 
     client.register_plugin(JaxSetup())
     n_todo_points = sum(grid.chunk_size(c) for c in todo)
-    n_workers = len(client.scheduler_info().get("workers", {}))
+    n_workers = len(client.nthreads())
+    if n_workers == 0:
+        _log("sweep run: the scheduler has no workers yet; tasks wait until one joins")
     _log(
         f"sweep run: {report.store}: {grid.size:,} points in {grid.n_chunks} chunks of "
         f"{grid.chunks} ({report.chunks_before} already done); computing {len(todo)} chunks "

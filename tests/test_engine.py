@@ -335,6 +335,17 @@ def test_other_config_is_refused_and_nothing_changes(work, reference, capsys):
     assert "differs in control.A: 0.0 -> 0.1" in err, err
     assert snapshot(store) == before
 
+    # --overwrite replaces it with the new config's store
+    small = ["--set", "grid.E0=[16.0]", "--set", "grid.P0=[0.0]"]
+    rc = cli.main(["run", str(work / "small.toml"), "-o", str(store), "--overwrite", "-q", *small])
+    assert rc == 0, capsys.readouterr().err
+    ds = xr.open_zarr(store)
+    assert ds.attrs["config_sha256"] == load_config(work / "small.toml", small[1::2]).fingerprint()
+    assert ds.success.shape == (1, 1, 10, 2, 2) and np.all(ds.done.values == 1)
+    np.testing.assert_array_equal(
+        ds.success.values, xr.open_zarr(reference).success.sel(E0=[16.0], P0=[0.0]).values
+    )
+
 
 def test_store_in_use_is_refused_and_no_stale_lock_after_sigkill(work, reference, capsys):
     store = work / "busy.zarr"
@@ -456,3 +467,16 @@ def test_external_scheduler_gives_the_same_data(work, reference, dask_cluster):
     assert "on 2 workers" in r.stdout, r.stdout
     assert "xarray.open_zarr" in r.stdout, r.stdout
     assert_same_data(reference, store)
+
+
+def test_default_job_is_a_realistic_closed_loop_map():
+    cfg = load_config(REPO / "configs" / "default.toml")
+    grid = Grid.from_config(cfg)
+    assert grid.size >= 50_000
+    assert (cfg.model.kind, cfg.model.magnets, cfg.control.law) == (
+        "full",
+        "small",
+        "feedback_decay",
+    )
+    assert all(n > 1 for n in grid.shape), grid.shape  # every core dimension is swept
+    assert grid.capacity <= cfg.run.chunk_points and cfg.run.workers == 2

@@ -12,7 +12,6 @@ import jax.numpy as jnp
 from jax import Array
 
 
-
 class EnergyMatrix(NamedTuple):
     E11: Array
     E12: Array

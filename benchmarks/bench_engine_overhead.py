@@ -180,14 +180,17 @@ def report(cfg_name: str, sets, workers: int, base: list[dict], eng: list[dict],
             f"{b['wall'] / r['wall']:.3f} |"
         )
     over = e["wall"] / b["wall"] - 1
+    pairs = [x["wall"] / y["wall"] - 1 for x, y in zip(eng, base, strict=True)]
     L += [
         "",
-        f"Engine overhead (end to end, best of {len(base)}): {100 * over:+.1f} % wall time "
-        f"(target < 10 %); all walls: evaluate_points "
+        f"Engine overhead (end to end, best of {len(base)} each): {100 * over:+.1f} % wall time "
+        "(target < 10 %); per back-to-back pair: "
+        + ", ".join(f"{100 * p:+.1f} %" for p in pairs)
+        + "; all walls: evaluate_points "
         + ", ".join(f"{r['wall']:.1f}" for r in base)
-        + " s; sweep run "
+        + " s, sweep run "
         + ", ".join(f"{r['wall']:.1f}" for r in eng)
-        + f" s. Store: {e['store_mb']:.1f} MiB.",
+        + f" s. Store: {e['store_mb']:.1f} MiB. A shared machine: compare the load averages.",
     ]
     return "\n".join(L), over
 

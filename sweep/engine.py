@@ -150,6 +150,7 @@ def _log(msg: str, stream: TextIO | None = None) -> None:
 
 def _client(scheduler: str | None, workers: int, stack):
     """A distributed Client: to ``scheduler`` or to a new LocalCluster of ``workers``."""
+    import dask
     from distributed import Client, LocalCluster
 
     if scheduler:
@@ -158,16 +159,26 @@ def _client(scheduler: str | None, workers: int, stack):
         except (OSError, TimeoutError) as err:
             raise RuntimeError(f"cannot reach the Dask scheduler at {scheduler}: {err}") from None
         return stack.enter_context(client)
-    cluster = stack.enter_context(
-        LocalCluster(
-            n_workers=workers,
-            threads_per_worker=1,
-            processes=True,
-            dashboard_address="127.0.0.1:0",  # no fixed port: runs side by side never clash
-            silence_logs=logging.ERROR,
+    with dask.config.set(LOCAL_CLUSTER_CONFIG):  # the spawned workers inherit it
+        cluster = stack.enter_context(
+            LocalCluster(
+                n_workers=workers,
+                threads_per_worker=1,
+                processes=True,
+                dashboard_address="127.0.0.1:0",  # no fixed port: runs side by side never clash
+                silence_logs=logging.ERROR,
+            )
         )
-    )
     return stack.enter_context(Client(cluster))
+
+
+#: a local cluster has one core per worker and nothing to spare: no statistical profiler
+#: sampling the task threads every 10 ms, no work stealing (the scheduler queues the tasks and
+#: hands one to each worker as it frees up); together about 5 % of the throughput on 2 cores
+LOCAL_CLUSTER_CONFIG = {
+    "distributed.worker.profile.enabled": False,
+    "distributed.scheduler.work-stealing": False,
+}
 
 
 def run_sweep(

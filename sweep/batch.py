@@ -87,7 +87,8 @@ def evaluate_points(
     points: 1-D arrays of equal length n for every core dimension (E0, P0, Delta0, i0, eta)
     and any extra dimension. ``pad_to`` pads the batch (repeating the last point) so that every
     chunk has one shape and compiles once; results are sliced back to n. Extra keyword
-    arguments go to ``kernels.integrate_metrics`` (e.g. early_exit=False).
+    arguments go to ``kernels.integrate_metrics``; ``early_exit`` defaults to
+    integrator.early_exit.
     """
     prob = Problem.from_config(cfg)
     n = len(points["E0"])
@@ -103,6 +104,7 @@ def evaluate_points(
     rig = rig_params(cfg, pts)
     params = K.model_params(rig, cfg.model.friction_eps)
     y0 = initial_states(prob.model, pts["E0"], pts["P0"], pts["Delta0"], params.Omega)
+    kw.setdefault("early_exit", cfg.integrator.early_exit)
     out = K.integrate_metrics(
         prob.model,
         prob.controller,

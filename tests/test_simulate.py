@@ -145,7 +145,11 @@ def test_averaged_model_follows_the_full_model():
     base = load_config(CONFIGS / "fig05_open_loop.toml", ["integrator.t_end=16.0"])
     full = simulate(base)
     for form in ("envelope", "epd"):
-        over = ["model.kind='averaged'", f"model.averaged_form='{form}'", "simulate.save_dt=0.02"]
+        over = [
+            "model.kind='averaged'",
+            f"model.averaged_form='{form}'",
+            "integrator.averaged_dt=0.01",
+        ]
         cfg = load_config(CONFIGS / "fig05_open_loop.toml", ["integrator.t_end=16.0", *over])
         avg = simulate(cfg)
         assert avg.attrs["model"] == form

@@ -28,21 +28,11 @@ import kernels as K
 
 from .batch import Problem, gains, initial_states, rig_params, thresholds
 from .config import Config, ConfigError, load_config
+from .store import VARIABLES
 
-#: CF attributes of the SPEC section 3 metrics (units, long_name), shared by every output
+#: (units, long_name) of the SPEC section 3 metrics: the store's own table, one source
 METRIC_ATTRS: dict[str, tuple[str, str]] = {
-    "t_reach": ("s", "first time with s >= s_reach (localized on the target); NaN if never"),
-    "held": ("1", "reached, and s >= s_hold at every step from t_reach to t_stop"),
-    "success": ("1", "energy localized on the target pendulum and held"),
-    "E_reach": ("1", "E(t_reach) / E(0), share of the excitation left at localization"),
-    "P_min": ("1", "smallest energy distribution P up to t_stop"),
-    "P_max": ("1", "largest energy distribution P up to t_stop"),
-    "P_end": ("1", "energy distribution P at t_stop"),
-    "E_end": ("rad2 s-2", "E at t_stop, trace of the energy matrix (9)"),
-    "i_peak": ("A", "largest absolute coil current"),
-    "coil_energy": ("J", "coil Joule heat, integral of R (i1^2 + i2^2) dt up to t_stop"),
-    "t_stop": ("s", "stop time: t_end, or the first time E < e_floor E(0)"),
-    "status": ("1", "trajectory status"),
+    k: (VARIABLES[k][1]["units"], VARIABLES[k][1]["long_name"]) for k in K.METRIC_NAMES
 }
 
 _SERIES_ATTRS: dict[str, tuple[str, str]] = {

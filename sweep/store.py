@@ -69,7 +69,11 @@ VARIABLES: dict[str, tuple[str, dict[str, Any]]] = {
     ),
     "t_stop": (
         "float64",
-        {"units": "s", "long_name": "stop time: t_end or the first time E < e_floor E(0)"},
+        {
+            "units": "s",
+            "long_name": "time of the last step taken: t_end, E < e_floor E(0), hold lost, "
+            "or a status stop",
+        },
     ),
     "status": (
         "uint8",

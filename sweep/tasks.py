@@ -17,7 +17,7 @@ from distributed.diagnostics.plugin import WorkerPlugin
 
 import kernels as K  # noqa: F401  (x64 on in every process that runs a task)
 
-from .batch import evaluate_points
+from .batch import Problem, evaluate_points
 from .config import Config
 from .grid import Grid
 from .store import write_chunk
@@ -37,7 +37,8 @@ def compute_chunk(store: str, cfg: Config, grid: Grid, chunk: int) -> dict[str, 
     t1 = time.perf_counter()
     write_chunk(store, grid, chunk, metrics)
     t2 = time.perf_counter()
-    steps = int(np.rint(np.asarray(metrics["t_stop"], np.float64) / cfg.integrator.dt).sum())
+    dt = Problem.from_config(cfg).dt
+    steps = int(np.rint(np.asarray(metrics["t_stop"], np.float64) / dt).sum())
     return {
         "chunk": chunk,
         "points": len(points["E0"]),

@@ -1,7 +1,17 @@
 """kernels: pure JAX models, control laws, descriptors and integrators (no I/O).
 
-Importing this package enables float64 in JAX (the project's default precision).
+Importing this package enables float64 in JAX (the project's default precision) and, unless
+XLA_FLAGS already sets it, asks XLA:CPU for 512-bit vectors (--xla_cpu_prefer_vector_width=512:
++29 % on the benchmark's AVX-512 machine, benchmarks/RESULTS.md); it takes effect when kernels is
+imported before JAX first computes, and child processes (Dask workers) inherit it.
 """
+
+import os
+
+if "xla_cpu_prefer_vector_width" not in os.environ.get("XLA_FLAGS", ""):
+    os.environ["XLA_FLAGS"] = (
+        os.environ.get("XLA_FLAGS", "") + " --xla_cpu_prefer_vector_width=512"
+    ).strip()
 
 import jax
 

@@ -12,7 +12,6 @@ Usage: python benchmarks/bench_averaged.py [CONFIG]   (default configs/default.t
 from __future__ import annotations
 
 import datetime as dt
-import os
 import subprocess
 import sys
 import tempfile
@@ -21,15 +20,9 @@ from pathlib import Path
 
 import numpy as np
 import xarray as xr
+from _report import machine, publish
 
 ROOT = Path(__file__).resolve().parents[1]
-
-
-def cpu_model() -> str:
-    for line in Path("/proc/cpuinfo").read_text().splitlines():
-        if line.startswith("model name"):
-            return line.split(":", 1)[1].strip()
-    return "unknown"
 
 
 def sweep(config: Path, store: Path, *sets: str) -> float:
@@ -111,7 +104,7 @@ def main() -> None:
     lines = [
         f"### Averaged vs full model ({dt.date.today().isoformat()})",
         "",
-        f"Machine: {os.cpu_count()} cores, {cpu_model()}. Grid of `{config.name}` ({n:,} points),"
+        f"Machine: {machine()}. Grid of `{config.name}` ({n:,} points),"
         " `sweep run` end to end with its default 2 local workers, store writes included. "
         "Command: `python benchmarks/bench_averaged.py`.",
         f"Away from basin boundaries: {away.mean():.1%} of the points (label equal to all "
@@ -130,10 +123,7 @@ def main() -> None:
             f"{kernel[name]:,.0f} | {kernel[name] / kernel['full']:.1f}x | "
             f"{np.mean(lab == labels):.2%} | {np.mean((lab == labels)[away]):.2%} |"
         )
-    text = "\n".join(lines) + "\n"
-    print(text)
-    with (ROOT / "benchmarks" / "RESULTS.md").open("a") as fh:
-        fh.write("\n" + text)
+    publish(lines)
 
 
 if __name__ == "__main__":

@@ -13,25 +13,14 @@ from __future__ import annotations
 import argparse
 import datetime as dt
 import os
-import platform
 import statistics
 import time
-from pathlib import Path
 
 import jax.numpy as jnp
 import numpy as np
+from _report import machine, publish
 
 import kernels as K
-
-
-def cpu_model() -> str:
-    try:
-        for line in Path("/proc/cpuinfo").read_text().splitlines():
-            if line.startswith("model name"):
-                return line.split(":", 1)[1].strip()
-    except OSError:
-        pass
-    return platform.processor() or "unknown"
 
 
 def main() -> None:
@@ -72,7 +61,7 @@ def main() -> None:
     lines = [
         f"### Early exit ({dt.date.today().isoformat()})",
         "",
-        f"Machine: {os.cpu_count()} cores, {cpu_model()}, "
+        f"Machine: {machine()}, "
         f"XLA_FLAGS={os.environ.get('XLA_FLAGS', '(default)')}; {n} points, full model, "
         "feedback_decay, dt = 1 ms, t_end = 20 s; median of "
         f"{args.repeats} repeats. Command: `python benchmarks/bench_early_exit.py`.",
@@ -85,11 +74,7 @@ def main() -> None:
     for name in variants:
         m = statistics.median(times[name])
         lines.append(f"| {name} | {m:.2f} | {base / m:.2f}x |")
-    text = "\n".join(lines) + "\n"
-    print(text)
-    out = Path(__file__).with_name("RESULTS.md")
-    with out.open("a") as fh:
-        fh.write("\n" + text)
+    publish(lines)
 
 
 if __name__ == "__main__":

@@ -10,11 +10,10 @@ from __future__ import annotations
 
 import argparse
 import datetime as dt
-import os
 import time
-from pathlib import Path
 
 import numpy as np
+from _report import machine, publish
 
 from sweep.batch import evaluate_points
 from sweep.config import Config
@@ -59,17 +58,14 @@ def main() -> None:
     lines = [
         f"### float32 against float64 ({dt.date.today().isoformat()})",
         "",
-        f"Machine: {os.cpu_count()} cores; {n} random points, one process, best of "
+        f"Machine: {machine()}; {n} random points, one process, best of "
         f"{args.repeats}. Command: `python benchmarks/bench_float32.py`.",
         "",
         "| model | float64 (s) | float32 (s) | speed-up | success agreement |",
         "| --- | --- | --- | --- | --- |",
         *rows,
     ]
-    text = "\n".join(lines) + "\n"
-    print(text)
-    with Path(__file__).with_name("RESULTS.md").open("a") as fh:
-        fh.write("\n" + text)
+    publish(lines)
 
 
 if __name__ == "__main__":

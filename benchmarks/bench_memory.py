@@ -9,7 +9,6 @@ Appends a table to benchmarks/RESULTS.md. Usage: python benchmarks/bench_memory.
 from __future__ import annotations
 
 import datetime as dt
-import os
 import subprocess
 import sys
 import tempfile
@@ -17,6 +16,7 @@ import time
 from pathlib import Path
 
 import psutil
+from _report import machine, publish
 
 ROOT = Path(__file__).resolve().parents[1]
 
@@ -75,7 +75,7 @@ def main() -> None:
     lines = [
         f"### Peak memory against grid size ({dt.date.today().isoformat()})",
         "",
-        f"Machine: {os.cpu_count()} cores. Averaged model, feedback_decay, `sweep run` with 2 "
+        f"Machine: {machine()}. Averaged model, feedback_decay, `sweep run` with 2 "
         "local workers, chunk_points 4096; RSS of the whole process tree sampled every 0.2 s. "
         "Command: `python benchmarks/bench_memory.py`.",
         "",
@@ -83,10 +83,7 @@ def main() -> None:
         "| --- | --- | --- |",
     ]
     lines += [f"| {n:,} | {w:.1f} | {peak / 2**20:,.0f} |" for n, w, peak in rows]
-    text = "\n".join(lines) + "\n"
-    print(text)
-    with (ROOT / "benchmarks" / "RESULTS.md").open("a") as fh:
-        fh.write("\n" + text)
+    publish(lines)
 
 
 if __name__ == "__main__":

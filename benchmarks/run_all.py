@@ -14,7 +14,10 @@ The common currency is trajectory-steps of the full horizon per second: B * (t_e
 wall. Early-exit peers also report the steps they actually computed (per trajectory, on
 average). Cores: JAX programs run on two CPU devices (the batch halved, one thread each;
 ``--xla_force_host_platform_device_count=2``), numba on NUMBA_NUM_THREADS=2, numpy and scipy
-on two forked worker processes (each half of the batch); ``*_1core`` rows use one.
+on two forked worker processes (each half of the batch); ``*_1core`` rows use one. XLA:CPU's
+vector width matters on AVX-512 machines (``--xla_cpu_prefer_vector_width``): ``project*`` rows
+run as the package sets it unless pinned (``*_w256``, ``*_w512``); the hand-fused reference runs
+at its best (512 where the CPU has AVX-512).
 """
 
 from __future__ import annotations
@@ -37,7 +40,8 @@ from pathlib import Path
 
 HERE = Path(__file__).resolve().parent
 ROOT = HERE.parent
-VEC512 = "--xla_cpu_prefer_vector_width=512"
+W256 = "--xla_cpu_prefer_vector_width=256"
+W512 = "--xla_cpu_prefer_vector_width=512"
 
 #: SPEC section 7: project / peer >= target
 TARGETS = {
@@ -63,20 +67,36 @@ QUICK_ROWS = (
 # -- measurement specs ------------------------------------------------------------------------
 
 
+def best_width() -> str:
+    """The XLA:CPU vector width flag the hand-fused reference runs with: 512 bits where the CPU
+    has AVX-512 (about 1.4x on this problem), else XLA's default."""
+    try:
+        avx512 = " avx512f" in Path("/proc/cpuinfo").read_text()
+    except OSError:
+        avx512 = False
+    return W512 if avx512 else ""
+
+
 def specs(args) -> list[dict]:
-    """The measurements: name, peer, batch, cores, extra XLA flags."""
+    """The measurements: name, peer, batch, cores, extra XLA flags.
+
+    ``project*`` rows without a pinned width run with the package's own settings (as shipped:
+    ``kernels`` may choose the vector width itself); ``*_w256`` / ``*_w512`` pin it.
+    """
     q = args.quick
     B = args.B or (256 if q else 2048)
+    best = best_width()
     rows = [
         ("project", "project", B, 2, ""),
         ("project_1core", "project", B, 1, ""),
-        ("project_vec512", "project", B, 2, VEC512),
-        ("jax_fused", "jax_fused", B, 2, ""),
-        ("jax_fused_1core", "jax_fused", B, 1, ""),
-        ("jax_fused_ee", "jax_fused_ee", B, 2, ""),
-        ("jax_fused_vec512", "jax_fused", B, 2, VEC512),
-        ("jax_fused_ee_vec512", "jax_fused_ee", B, 2, VEC512),
+        ("project_w256", "project", B, 2, W256),
+        ("project_w512", "project", B, 2, W512),
+        ("jax_fused", "jax_fused", B, 2, best),
+        ("jax_fused_1core", "jax_fused", B, 1, best),
+        ("jax_fused_ee", "jax_fused_ee", B, 2, best),
+        ("jax_fused_w256", "jax_fused", B, 2, W256),
         ("diffrax_fixed", "diffrax_fixed", 32 if q else 256, 2, ""),
+        ("diffrax_fixed_b64", "diffrax_fixed", 16 if q else 64, 2, ""),
         ("diffrax_adaptive", "diffrax_adaptive", 8 if q else 64, 2, ""),
         ("numba_prange", "numba_prange", B, 2, ""),
         ("numpy_vec", "numpy_vec", 64 if q else 512, 2, ""),
@@ -194,8 +214,13 @@ def run_child(spec: dict) -> dict:
     med = statistics.median(walls)
     rss = resource.getrusage(resource.RUSAGE_SELF).ru_maxrss
     rss_children = resource.getrusage(resource.RUSAGE_CHILDREN).ru_maxrss
+    import re
+
+    width = re.search(r"prefer_vector_width=(\d+)", os.environ.get("XLA_FLAGS", ""))
+    is_jax = spec["peer"].startswith(("project", "jax", "diffrax"))
     return dict(
         spec,
+        xla_width=(width.group(1) if width else "default") if is_jax else "-",
         walls=walls,
         cpus=cpus,
         first_call=first,
@@ -244,13 +269,16 @@ def run_spec(spec: dict, verbose: bool, quiet: tuple[float, float, int] = (9.0, 
     max_load cores; retry while the load during the run exceeded it.
     """
     max_load, timeout, retries = quiet
-    cmd = [sys.executable, str(Path(__file__).resolve()), "--child", json.dumps(spec)]
+    cmd = [sys.executable, str(Path(__file__).resolve()), "--child", "-"]  # the spec on stdin
+    best = None
     for attempt in range(retries + 1):
         if timeout > 0:
             wait_quiet(max_load, timeout)
         ru0 = resource.getrusage(resource.RUSAGE_CHILDREN)
         busy0, t0 = _cpu_busy(), time.perf_counter()
-        proc = subprocess.run(cmd, env=child_env(spec), capture_output=True, text=True)
+        proc = subprocess.run(
+            cmd, input=json.dumps(spec), env=child_env(spec), capture_output=True, text=True
+        )
         wall, busy1 = time.perf_counter() - t0, _cpu_busy()
         ru1 = resource.getrusage(resource.RUSAGE_CHILDREN)
         if proc.returncode != 0:
@@ -267,9 +295,12 @@ def run_spec(spec: dict, verbose: bool, quiet: tuple[float, float, int] = (9.0, 
                 f"{statistics.median(out['walls']):7.3f} s  first call {out['first_call']:6.2f} s"
                 f"  other load {out['other_cores']:.2f} cores"
             )
+        # other load only ever slows a measurement down: keep the fastest attempt
+        if best is None or statistics.median(out["walls"]) < statistics.median(best["walls"]):
+            best = out
         if out["other_cores"] <= max_load:
             break
-    return out
+    return best
 
 
 def machine_info() -> dict:
@@ -518,16 +549,17 @@ def build_report(results: dict[str, dict], agree: dict, info: dict, args) -> str
     )
     L.append("")
     L.append(
-        "| run | cores | B | steps done / traj | wall s median (best) | Mtraj-steps/s "
-        "(full horizon) | per CPU-s | compile s | other load (cores) | peak RSS MB | labels agree |"
+        "| run | cores | XLA vector width | B | steps done / traj | wall s median (best) | "
+        "Mtraj-steps/s (full horizon) | per CPU-s | compile s | other load (cores) | "
+        "peak RSS MB | labels agree |"
     )
-    L.append("|---|---|---|---|---|---|---|---|---|---|---|")
+    L.append("|---|---|---|---|---|---|---|---|---|---|---|---|")
     for name, r in results.items():
         if name == "project_grid":
             continue
         if r.get("failed"):
             L.append(
-                f"| {name} | | {r.get('B', '')} | failed: {r.get('error', '')[:120]} |" + " |" * 7
+                f"| {name} | | | {r.get('B', '')} | failed: {r.get('error', '')[:120]} |" + " |" * 7
             )
             continue
         med, best = statistics.median(r["walls"]), min(r["walls"])
@@ -543,7 +575,8 @@ def build_report(results: dict[str, dict], agree: dict, info: dict, args) -> str
         cpus = [c for c in r.get("cpus", [r.get("cpu_s", math.nan)]) if c == c]
         per_cpu = r["B"] * n_steps / statistics.median(cpus) / 1e6 if cpus else math.nan
         L.append(
-            f"| {name} | {r.get('cores', 2)} | {r['B']} | {done:.0f} | {med:.3f} ({best:.3f}) | "
+            f"| {name} | {r.get('cores', 2)} | {r.get('xla_width', '')} | {r['B']} | {done:.0f} | "
+            f"{med:.3f} ({best:.3f}) | "
             f"{rate(r, n_steps) / 1e6:.2f} | {per_cpu:.2f} | {comp:.1f} | "
             f"{r.get('other_cores', math.nan):.2f} | "
             f"{r.get('peak_rss_mb', math.nan):.0f} | {ag} |"
@@ -572,7 +605,8 @@ def build_report(results: dict[str, dict], agree: dict, info: dict, args) -> str
         )
     extra = []
     for a, b in (
-        ("project_vec512", "jax_fused_vec512"),
+        ("project_w256", "jax_fused_w256"),
+        ("project_w512", "jax_fused"),
         ("project_1core", "jax_fused_1core"),
         ("project", "jax_fused_ee"),
     ):
@@ -663,7 +697,7 @@ def main(argv=None) -> int:
     ap.add_argument("--child", help=argparse.SUPPRESS)
     args = ap.parse_args(argv)
     if args.child:
-        spec = json.loads(args.child)
+        spec = json.loads(sys.stdin.read() if args.child == "-" else args.child)
         out = run_child_grid(spec) if spec["peer"] == "project_grid" else run_child(spec)
         print(json.dumps(out))
         return 0
@@ -680,6 +714,8 @@ def main(argv=None) -> int:
     results: dict[str, dict] = {}
     for spec in specs(args):
         results[spec["name"]] = run_spec(spec, verbose=True, quiet=quiet)
+        if args.json:  # kept up to date, so that an interrupted run loses nothing measured
+            Path(args.json).write_text(json.dumps({"info": info, "results": results}))
     B = results["project"]["B"]
     if not args.no_sweep:
         why = sweep_available()
@@ -695,15 +731,23 @@ def main(argv=None) -> int:
             n = args.sweep_points or (B if args.quick else 8 * B)
             if args.quiet_timeout > 0:
                 wait_quiet(args.max_other_load, args.quiet_timeout)
-            sw = run_sweep(args, n)
+            try:
+                sw = run_sweep(args, n)
+            except Exception as err:  # report it, keep the peers' table
+                sw = {"name": "sweep_run", "B": n, "failed": True, "error": repr(err)}
             if not sw.get("failed"):
                 import numpy as np
 
                 grid_ref = project_on_grid(sw["points"], args)
-                ref = _labels(grid_ref["labels"])
-                agree = float(np.mean(ref == sw["labels"]))
-                sw["agree_txt"] = f"{agree * 100:.2f}% of {len(ref)}"
-                sw["steps"] = grid_ref["steps"]
+                if grid_ref.get("failed"):
+                    sw["agree_txt"] = (
+                        f"n/a (the integrator on the grid failed: {grid_ref['error']})"
+                    )
+                else:
+                    ref = _labels(grid_ref["labels"])
+                    agree = float(np.mean(ref == sw["labels"]))
+                    sw["agree_txt"] = f"{agree * 100:.2f}% of {len(ref)}"
+                    sw["steps"] = grid_ref["steps"]
                 sw["cores"] = 2
                 sw.pop("points")
                 sw.pop("labels")

@@ -765,7 +765,11 @@ def main(argv=None) -> int:
     if args.json:
         Path(args.json).write_text(json.dumps({"info": info, "results": results}, default=str))
     if not (args.no_append or args.quick):
-        cmd = "python benchmarks/run_all.py" + (" " + " ".join(argv or sys.argv[1:])).rstrip()
+        # the command as run, machine paths (a scratch --json file) reduced to their names
+        words = [
+            f"<scratch>/{Path(w).name}" if os.path.isabs(w) else w for w in (argv or sys.argv[1:])
+        ]
+        cmd = " ".join(["python benchmarks/run_all.py", *words])
         append_results(report, cmd, Path(args.results))
         print(f"\nappended to {Path(args.results).relative_to(ROOT)}")
     return 0

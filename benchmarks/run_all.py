@@ -6,8 +6,10 @@
 Every measurement runs in its own child process (``--child``), so that each has its own
 environment (XLA_FLAGS, NUMBA_NUM_THREADS), its own compile caches and its own peak RSS. A
 child warms up on the batch it measures (two calls: compile + runs; "compile s" is what they
-took beyond two timed calls), then times ``--repeats`` calls; the table reports the median
-(and the best) of those. Before each measurement the parent waits for the rest of the machine
+took beyond two timed calls), then times ``--repeats`` calls; all rows run in ``--rounds``
+rounds, so that the slow drifts of a shared virtual machine touch every row alike, and the
+table reports the median (and the best) of all timed calls, the target ratios with the range
+of their per-round values. Before each measurement the parent waits for the rest of the machine
 to go quiet (``--max-other-load``) and reruns one that other processes disturbed.
 
 The common currency is trajectory-steps of the full horizon per second: B * (t_end / dt) /
@@ -403,16 +405,30 @@ def sweep_command() -> list[str]:
     return [str(exe)] if exe.exists() else [sys.executable, "-m", "sweep.cli"]
 
 
+def sweep_chunk(args) -> int:
+    """chunk_points of the benchmark sweep: SPEC's default 4096 (64 with --quick)."""
+    return args.chunk_points or (64 if args.quick else 4096)
+
+
 def run_sweep(args, n: int, extra_env: dict | None = None, label: str = "sweep_run") -> dict:
     """`sweep run` end to end on a temp config and store; plus a near-zero-horizon run of the
     same grid (t_end = 10 dt) for the fixed costs (start, dask, compile, store)."""
     tmp = Path(tempfile.mkdtemp(prefix="magpend-bench-"))
     out = {"name": label, "B": n}
     try:
-        chunk = args.chunk_points or (64 if args.quick else 1024)
-        env = dict(os.environ, **(extra_env or {}))
-        env["PYTHONPATH"] = os.pathsep.join([str(ROOT), env.get("PYTHONPATH", "")])
-        for tag, t_end in (("full", args.t_end), ("fixed_costs", 10 * args.dt)):
+        chunk = sweep_chunk(args)
+        base_env = dict(os.environ, **(extra_env or {}))
+        base_env["PYTHONPATH"] = os.pathsep.join([str(ROOT), base_env.get("PYTHONPATH", "")])
+        runs = [("full", args.t_end, {}), ("fixed_costs", 10 * args.dt, {})]
+        if getattr(args, "sweep_cache", False):  # JAX's persistent compilation cache, cold/warm
+            cache = {
+                "JAX_COMPILATION_CACHE_DIR": str(tmp / "jax_cache"),
+                "JAX_PERSISTENT_CACHE_MIN_COMPILE_TIME_SECS": "0",
+                "JAX_PERSISTENT_CACHE_MIN_ENTRY_SIZE_BYTES": "0",
+            }
+            runs += [("cache_cold", args.t_end, cache), ("cache_warm", args.t_end, cache)]
+        for tag, t_end, more in runs:
+            env = dict(base_env, **more)
             cfg = tmp / f"bench_{tag}.toml"
             cfg.write_text(sweep_config_text(n, t_end, args.dt, chunk, 2))
             store = tmp / f"bench_{tag}.zarr"
@@ -532,6 +548,38 @@ def rate(r: dict, n_steps: int, best: bool = False) -> float:
     return r["B"] * n_steps / w
 
 
+def merge_rounds(rounds: list[dict[str, dict]]) -> dict[str, dict]:
+    """One result per row from several rounds: all walls and CPU times pooled, the worst other
+    load, the per-round results kept (``rounds``) for per-round ratios."""
+    out = {}
+    for name, first in rounds[0].items():
+        runs = [r[name] for r in rounds if name in r and not r[name].get("failed")]
+        if not runs:
+            out[name] = first
+            continue
+        m = dict(runs[0])
+        m["walls"] = [w for r in runs for w in r["walls"]]
+        m["cpus"] = [c for r in runs for c in r["cpus"]]
+        m["compile_s"] = statistics.median(r["compile_s"] for r in runs)
+        m["other_cores"] = max(r["other_cores"] for r in runs)
+        m["peak_rss_mb"] = max(r["peak_rss_mb"] for r in runs)
+        if any(r["labels"] != m["labels"] for r in runs):
+            raise RuntimeError(f"{name}: labels differ between rounds")
+        m["rounds"] = runs
+        out[name] = m
+    return out
+
+
+def ratio_cell(proj: dict, peer: dict, n_steps: int) -> tuple[float, str]:
+    """(ratio of pooled medians, "r [lo-hi]") with the range of the per-round ratios."""
+    ratio = rate(proj, n_steps) / rate(peer, n_steps)
+    a, b = proj.get("rounds", []), peer.get("rounds", [])
+    if len(a) > 1 and len(a) == len(b):
+        per = [rate(x, n_steps) / rate(y, n_steps) for x, y in zip(a, b, strict=True)]
+        return ratio, f"{ratio:.2f} [{min(per):.2f}-{max(per):.2f}]"
+    return ratio, f"{ratio:.2f}"
+
+
 def build_report(results: dict[str, dict], agree: dict, info: dict, args) -> str:
     n_steps = round(args.t_end / args.dt)
     L = []
@@ -544,8 +592,8 @@ def build_report(results: dict[str, dict], agree: dict, info: dict, args) -> str
     L.append(
         f"Problem: full model, small magnets, feedback law (22), i0 in [0.05, 0.5] A, RK4 "
         f"dt = {args.dt:g} s, t_end = {args.t_end:g} s ({n_steps} steps), float64, random "
-        f"(E0, P0, Delta0) (seed {args.seed}); {args.repeats} timed repeats after two warm-up "
-        "calls, median (best)."
+        f"(E0, P0, Delta0) (seed {args.seed}); {args.rounds} round(s) over all rows, each "
+        f"{args.repeats} timed repeats after two warm-up calls; median (best) of all."
     )
     L.append("")
     L.append(
@@ -582,7 +630,11 @@ def build_report(results: dict[str, dict], agree: dict, info: dict, args) -> str
             f"{r.get('peak_rss_mb', math.nan):.0f} | {ag} |"
         )
     L.append("")
-    L.append("Ratios project / peer of full-horizon rates (median walls), SPEC section 7 targets:")
+    L.append(
+        "Ratios project / peer of full-horizon rates (median walls"
+        + (f"; [range of the {args.rounds} per-round ratios]" if args.rounds > 1 else "")
+        + "), SPEC section 7 targets:"
+    )
     L.append("")
     L.append("| peer | target | project integrator (2 cores) | met | `sweep run` | met |")
     L.append("|---|---|---|---|---|---|")
@@ -594,13 +646,13 @@ def build_report(results: dict[str, dict], agree: dict, info: dict, args) -> str
         if r is None or r.get("failed") or proj is None or proj.get("failed"):
             L.append(f"| {peer} | >= {tgt:g} | n/a | | n/a | |")
             continue
-        ratio = rate(proj, n_steps) / rate(r, n_steps)
+        ratio, cell = ratio_cell(proj, r, n_steps)
         cell_sw, met_sw = ("not run", "") if sw is None else ("not available", "")
         if sw_ok:
             rs = rate(sw, n_steps) / rate(r, n_steps)
             cell_sw, met_sw = f"{rs:.2f}", "yes" if rs >= tgt else "NO"
         L.append(
-            f"| {peer} | >= {tgt:g} | {ratio:.2f} | {'yes' if ratio >= tgt else 'NO'} | "
+            f"| {peer} | >= {tgt:g} | {cell} | {'yes' if ratio >= tgt else 'NO'} | "
             f"{cell_sw} | {met_sw} |"
         )
     extra = []
@@ -612,7 +664,7 @@ def build_report(results: dict[str, dict], agree: dict, info: dict, args) -> str
     ):
         ra, rb = results.get(a), results.get(b)
         if ra and rb and not ra.get("failed") and not rb.get("failed"):
-            extra.append(f"{a} / {b} = {rate(ra, n_steps) / rate(rb, n_steps):.2f}")
+            extra.append(f"{a} / {b} = {ratio_cell(ra, rb, n_steps)[1]}")
     if extra:
         L.append("")
         L.append("Same-setting pairs: " + "; ".join(extra) + ".")
@@ -624,12 +676,24 @@ def build_report(results: dict[str, dict], agree: dict, info: dict, args) -> str
 
         L.append(
             f"`sweep run`: {sw['B']} grid points, workers 2, chunk_points "
-            f"{args.chunk_points or (64 if args.quick else 1024)}: {sw['full_wall']:.2f} s end to "
+            f"{sweep_chunk(args)}: {sw['full_wall']:.2f} s end to "
             f"end ({rate(sw, n_steps) / 1e6:.2f} M traj-steps/s), of which about {fixed:.2f} s "
             f"are fixed costs (the same grid at t_end = 10 dt: start-up, dask, compile, store); "
             f"marginal rate {marg} M traj-steps/s. Labels vs the project's integrator "
             f"on the same grid points: {sw.get('agree_txt', 'n/a')}."
         )
+        if "cache_warm_wall" in sw:
+            warm = sw["cache_warm_wall"]
+            L.append(
+                f"With JAX's persistent compilation cache (JAX_COMPILATION_CACHE_DIR): "
+                f"{sw['cache_cold_wall']:.2f} s cold, {warm:.2f} s warm "
+                f"({sw['B'] * n_steps / warm / 1e6:.2f} M traj-steps/s, "
+                f"{rate(dict(sw, walls=[warm]), n_steps) / rate(results['jax_fused'], n_steps):.2f}"
+                " of the hand-fused reference)."
+                if results.get("jax_fused") and not results["jax_fused"].get("failed")
+                else f"With JAX's persistent compilation cache: {sw['cache_cold_wall']:.2f} s "
+                f"cold, {warm:.2f} s warm."
+            )
     elif sw is not None:
         L.append("")
         L.append(f"`sweep run`: {sw.get('error', 'not available yet')}")
@@ -670,14 +734,27 @@ def main(argv=None) -> int:
     ap.add_argument("--t-end", type=float, help="horizon, s (default 20; 2 with --quick)")
     ap.add_argument("--dt", type=float, default=1e-3)
     ap.add_argument("--seed", type=int, default=0)
-    ap.add_argument("--repeats", type=int, help="timed repeats (default 3; 1 with --quick)")
+    ap.add_argument("--repeats", type=int, help="timed repeats per round (default 2; 1 quick)")
+    ap.add_argument(
+        "--rounds",
+        type=int,
+        help="rounds over all rows (default 3; 1 quick): slow drifts of a shared machine then "
+        "touch every row alike, and the ratios come with their per-round range",
+    )
     ap.add_argument("--only", help="comma-separated row names (project always runs)")
     ap.add_argument(
         "--sweep-points",
         type=int,
         help="grid points of `sweep run` (default 8 B: fixed costs amortized; B with --quick)",
     )
-    ap.add_argument("--chunk-points", type=int, help="chunk_points of `sweep run`")
+    ap.add_argument(
+        "--chunk-points", type=int, help="chunk_points of `sweep run` (default 4096; 64 quick)"
+    )
+    ap.add_argument(
+        "--sweep-cache",
+        action="store_true",
+        help="also run `sweep run` twice with JAX's persistent compilation cache (cold, warm)",
+    )
     ap.add_argument("--no-sweep", action="store_true", help="skip `sweep run`")
     ap.add_argument(
         "--max-other-load",
@@ -702,7 +779,8 @@ def main(argv=None) -> int:
         print(json.dumps(out))
         return 0
     args.t_end = args.t_end or (2.0 if args.quick else 20.0)
-    args.repeats = args.repeats or (1 if args.quick else 3)
+    args.repeats = args.repeats or (1 if args.quick else 2)
+    args.rounds = args.rounds or (1 if args.quick else 3)
     if args.quiet_timeout is None:
         args.quiet_timeout = 0.0 if args.quick else 120.0
     if args.retries is None:
@@ -711,11 +789,16 @@ def main(argv=None) -> int:
     info = machine_info()
     quiet = (args.max_other_load, args.quiet_timeout, args.retries)
     print(f"machine: {info['cpu']}, {info['cores']} cores, load avg {info['load_avg'][0]:.2f}")
-    results: dict[str, dict] = {}
-    for spec in specs(args):
-        results[spec["name"]] = run_spec(spec, verbose=True, quiet=quiet)
-        if args.json:  # kept up to date, so that an interrupted run loses nothing measured
-            Path(args.json).write_text(json.dumps({"info": info, "results": results}))
+    rounds: list[dict[str, dict]] = []
+    for k in range(args.rounds):
+        if args.rounds > 1:
+            print(f" round {k + 1} of {args.rounds}")
+        rounds.append({})
+        for spec in specs(args):
+            rounds[-1][spec["name"]] = run_spec(spec, verbose=True, quiet=quiet)
+            if args.json:  # kept up to date, so that an interrupted run loses nothing measured
+                Path(args.json).write_text(json.dumps({"info": info, "rounds": rounds}))
+    results = merge_rounds(rounds)
     B = results["project"]["B"]
     if not args.no_sweep:
         why = sweep_available()

@@ -6,6 +6,7 @@ verdict is within a hair of a threshold (``peers.margins``); the fixed-step peer
 JAX, numba, numpy) stop in the same state as each other and as the project (P_end, E_end).
 """
 
+import dataclasses
 import sys
 from pathlib import Path
 
@@ -40,10 +41,10 @@ def margins(case):
     return PB.margins(y0, i0, prob)
 
 
-def _assert_labels(got, want, margin, hair):
+def _assert_labels(got, want, margin, hair, name=""):
     differ = np.flatnonzero(got != want)
     far = differ[np.abs(margin[differ]) >= hair]
-    assert far.size == 0, f"labels differ at {far.tolist()} (margins {margin[far].tolist()})"
+    assert far.size == 0, f"{name} labels differ at {far.tolist()} (margins {margin[far].tolist()})"
 
 
 def _fixed_peers():
@@ -96,6 +97,18 @@ def test_early_exit_peers_count_fewer_steps(case, fixed_results):
     assert fixed_results["numpy_vec"].steps == expected
     if "numba_prange" in fixed_results:
         assert fixed_results["numba_prange"].steps == expected
+
+
+def test_fixed_step_peers_follow_the_thresholds(case):
+    """Other thresholds (as a config would set them) change the verdicts alike everywhere."""
+    pytest.importorskip("numba")
+    prob, y0, i0, _, labels = case
+    other = dataclasses.replace(prob, s_reach=0.95, s_hold=0.7, e_floor=0.05)
+    want = PB.project_metrics(y0, i0, other)["success"].astype(bool)
+    assert np.any(want != labels)  # the thresholds matter on these points
+    margin = PB.margins(y0, i0, other)
+    for name, fn in _fixed_peers().items():
+        _assert_labels(fn(y0, i0, other).labels, want, margin, HAIR_FIXED, name)
 
 
 def test_scipy_dop853_labels_match_project(case, margins):

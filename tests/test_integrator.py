@@ -189,3 +189,23 @@ def test_tableau_invariants_are_checked():
         K.ButcherTableau(a=((), (0.5,)), b=(0.5, 0.4), c=(0.0, 0.5), order=2)
     with pytest.raises(ValueError, match="row-sum"):
         K.ButcherTableau(a=((), (0.5,)), b=(0.5, 0.5), c=(0.0, 0.4), order=2)
+
+
+def test_control_law_values():
+    """(19), (22), (24) and the target mirror, evaluated at known inputs."""
+    g = K.Gains(i0=0.35, eta=0.2, A=0.001, B=0.055, tk=40.0)
+    E, P, Q = 30.0, 0.1, -0.8
+    i1, i2 = K.Controller("feedback").currents(1.0, E, P, Q, g)
+    assert (float(i1), float(i2)) == pytest.approx((0.35 * 0.8, -0.35 * 0.8))
+    i1, i2 = K.Controller("feedback_decay").currents(1.0, E, P, Q, g)
+    decay = 1.0 - np.exp(-0.2 * 30.0)
+    assert (float(i1), float(i2)) == pytest.approx((0.28 * decay, -0.28 * decay))
+    c = 0.001 + 0.055 * np.sin(np.pi * 10.0 / 40.0) ** 2
+    i1, i2 = K.Controller("open_loop", coils="opposite").currents(10.0, E, P, Q, g)
+    assert (float(i1), float(i2)) == pytest.approx((c, -c))
+    i1, i2 = K.Controller("open_loop", coils="first").currents(10.0, E, P, Q, g)
+    assert (float(i1), float(i2)) == pytest.approx((c, 0.0))
+    i1, i2 = K.Controller("open_loop", coils="first", target=1).currents(10.0, E, P, Q, g)
+    assert (float(i1), float(i2)) == pytest.approx((0.0, c))
+    i1, i2 = K.Controller("none").currents(10.0, E, P, Q, g)
+    assert float(i1) == 0.0 and float(i2) == 0.0

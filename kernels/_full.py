@@ -13,8 +13,12 @@ from ._params import ModelParams
 
 
 def smooth_sgn(v: Array, eps) -> Array:
-    """tanh(v / eps): the smooth sign of width eps (rad/s) that replaces sgn in (7)."""
-    return jnp.tanh(v / eps)
+    """tanh(v / eps): the smooth sign of width eps (rad/s) that replaces sgn in (7).
+
+    Written as v * (1/eps): with a uniform eps the reciprocal is one scalar divide per step
+    instead of a divide per lane and RK stage (XLA does not rewrite x / c itself).
+    """
+    return jnp.tanh(v * (1.0 / eps))
 
 
 def full_forces(y: Array, p: ModelParams, i1, i2) -> tuple[Array, Array]:
@@ -27,8 +31,9 @@ def full_forces(y: Array, p: ModelParams, i1, i2) -> tuple[Array, Array]:
     W, W2 = p.Omega, p.Omega * p.Omega
     dv = v1 - v2
     dphi = phi1 - phi2
-    mag1 = 2.0 * p.kmag * i1 * phi1 * jnp.exp(-(phi1 * phi1) / p.b)
-    mag2 = 2.0 * p.kmag * i2 * phi2 * jnp.exp(-(phi2 * phi2) / p.b)
+    inv_b = 1.0 / p.b  # multiplications below, see smooth_sgn
+    mag1 = 2.0 * p.kmag * i1 * phi1 * jnp.exp(-(phi1 * phi1) * inv_b)
+    mag2 = 2.0 * p.kmag * i2 * phi2 * jnp.exp(-(phi2 * phi2) * inv_b)
     f1 = (
         2.0 * W * (p.zeta1 * smooth_sgn(v1, p.friction_eps) + p.alpha * dv)
         + W2 * (p.beta * dphi - phi1 * phi1 * phi1 / 6.0)

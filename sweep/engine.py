@@ -20,6 +20,7 @@ import re
 import sys
 import time
 import uuid
+from concurrent.futures import ThreadPoolExecutor
 from dataclasses import dataclass, field
 from pathlib import Path
 from typing import Any, TextIO
@@ -248,17 +249,26 @@ def run_sweep(
         if not todo:
             report.wall_s = time.perf_counter() - t_start
             return report
-        try:
-            if client is None:
-                client = _client(scheduler, workers, stack)
-        except BaseException:
-            if created_dir:
-                _remove_new_dir(store)
-            raise
-        if fresh:
-            if info.kind != "absent":
-                clear_store(store)
-            create_store(store, cfg, grid, name)
+        pin = client is None and scheduler is None  # our own LocalCluster
+        # a new store's template is written while the workers start and import JAX (~1 s);
+        # a store being replaced (--overwrite) is only cleared once the workers are up
+        early = fresh and info.kind in ("absent", "empty")
+        with ThreadPoolExecutor(max_workers=1) as pool:
+            template = pool.submit(_fresh_store, store, info, cfg, grid, name) if early else None
+            try:
+                if client is None:
+                    client = _client(scheduler, workers, stack)
+                _setup_workers(client, pin)
+            except BaseException:
+                if template is not None and template.exception() is None:
+                    clear_store(store)  # nothing of this run's store stays behind
+                if created_dir:
+                    _remove_new_dir(store)
+                raise
+            if template is not None:
+                template.result()
+        if fresh and not early:
+            _fresh_store(store, info, cfg, grid, name)
         _compute(client, cfg, grid, store, todo, report, quiet)
     report.wall_s = time.perf_counter() - t_start
     return report
@@ -273,13 +283,27 @@ def _remove_new_dir(store: Path) -> None:
         pass
 
 
+def _fresh_store(store: Path, info, cfg: Config, grid: Grid, name: str) -> None:
+    if info.kind != "absent":
+        clear_store(store)
+    create_store(store, cfg, grid, name)
+
+
+def _setup_workers(client, pin: bool) -> None:
+    """Register the worker setup (float64, compile cache; core pinning only for the
+    one-thread workers of a LocalCluster this run started, see tasks.JaxSetup)."""
+    from .tasks import JaxSetup, local_cores
+
+    cores = local_cores(len(client.nthreads())) if pin else None
+    client.register_plugin(JaxSetup(cores))
+
+
 def _compute(client, cfg, grid, store, todo, report, quiet) -> None:
     from distributed import as_completed
     from tqdm.auto import tqdm
 
-    from .tasks import JaxSetup, compute_chunk
+    from .tasks import compute_chunk
 
-    client.register_plugin(JaxSetup())
     n_todo_points = sum(grid.chunk_size(c) for c in todo)
     n_workers = len(client.nthreads())
     if n_workers == 0:

@@ -10,6 +10,7 @@ from __future__ import annotations
 import os
 import socket
 import time
+from pathlib import Path
 from typing import Any
 
 import numpy as np
@@ -52,15 +53,98 @@ def compute_chunk(store: str, cfg: Config, grid: Grid, chunk: int) -> dict[str, 
 
 class JaxSetup(WorkerPlugin):
     """Worker plugin: import ``kernels`` (which enables JAX float64) before any task runs,
-    on local and remote workers alike, and check that it took effect."""
+    on local and remote workers alike, and check that it took effect.
+
+    ``cores``: for a LocalCluster of one-thread workers, the CPU cores to pin them to (worker
+    named k gets ``cores[k]``). Pinned before JAX starts its CPU backend, a worker's XLA
+    thread pool has one thread: unpinned, every worker runs a pool as wide as the machine and
+    two workers on two cores fight over both (measured: a 4096-point chunk 2.95 s pinned,
+    4.2-4.6 s unpinned side by side).
+    """
 
     name = "magpend-sweep-jax-setup"
     idempotent = True
 
+    def __init__(self, cores: list[int] | None = None):
+        self.cores = cores
+
     def setup(self, worker=None):
+        if self.cores and worker is not None and isinstance(worker.name, int):
+            pin_process(self.cores[worker.name % len(self.cores)])
         import jax
 
         import kernels  # noqa: F401
 
         if not jax.config.jax_enable_x64:
             raise RuntimeError("JAX float64 is off on this worker after importing kernels")
+        enable_compile_cache()
+
+
+#: environment variable naming the persistent compilation cache of the workers ("off": none)
+CACHE_ENV = "MAGPEND_SWEEP_JAX_CACHE"
+
+
+def compile_cache_dir() -> Path | None:
+    """Where workers keep compiled XLA programs between runs: $MAGPEND_SWEEP_JAX_CACHE, else
+    $XDG_CACHE_HOME/magpend-sweep/jax (~/.cache/...); None if that variable is "off"/"0"."""
+    value = os.environ.get(CACHE_ENV, "").strip()
+    if value.lower() in ("off", "0", "false", "no", "none"):
+        return None
+    if value:
+        return Path(value).expanduser()
+    base = os.environ.get("XDG_CACHE_HOME") or Path.home() / ".cache"
+    return Path(base) / "magpend-sweep" / "jax"
+
+
+def enable_compile_cache() -> Path | None:
+    """Turn on JAX's persistent compilation cache in this process (before its first compile).
+
+    Each worker otherwise compiles the chunk batch and every compaction bucket afresh, about
+    3 s per worker per run on 2 cores; a cached program loads in milliseconds and is the same
+    executable (the key covers the program, the XLA flags and the jax version). A cache dir
+    set by the user (JAX_COMPILATION_CACHE_DIR) is left alone.
+    """
+    import jax
+
+    if jax.config.jax_compilation_cache_dir:
+        return Path(jax.config.jax_compilation_cache_dir)
+    path = compile_cache_dir()
+    if path is None:
+        return None
+    try:
+        path.mkdir(parents=True, exist_ok=True)
+    except OSError:
+        return None  # read-only home: compile as before
+    jax.config.update("jax_compilation_cache_dir", str(path))
+    jax.config.update("jax_persistent_cache_min_compile_time_secs", 0.0)
+    jax.config.update("jax_persistent_cache_min_entry_size_bytes", 0)
+    return path
+
+
+def pin_process(core: int) -> bool:
+    """Pin every thread of this process to one CPU core (Linux; elsewhere a no-op -> False).
+
+    sched_setaffinity(0) would pin only the calling thread, so each thread id of the process
+    is pinned; threads started later (XLA's pool) inherit the affinity of their creator.
+    """
+    if not hasattr(os, "sched_setaffinity"):
+        return False
+    try:
+        tids = [int(t) for t in os.listdir("/proc/self/task")]
+    except OSError:
+        tids = [0]
+    for tid in tids:
+        try:
+            os.sched_setaffinity(tid, {core})
+        except OSError:  # a thread that ended meanwhile
+            pass
+    return True
+
+
+def local_cores(workers: int) -> list[int] | None:
+    """The cores to pin ``workers`` local workers to, one each; None when there are fewer
+    usable cores than workers (then the OS spreads them) or no affinity API."""
+    if not hasattr(os, "sched_getaffinity"):
+        return None
+    cores = sorted(os.sched_getaffinity(0))
+    return cores[:workers] if workers <= len(cores) else None

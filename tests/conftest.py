@@ -1,7 +1,21 @@
-"""Shared fixtures: float64 JAX (via kernels) and the Table 2 parameter sets."""
+"""Shared fixtures: float64 JAX (via kernels) and the Table 2 parameter sets.
+
+The sweep workers' persistent compilation cache goes to a temporary directory of this test
+session (shared by every sweep the tests start, removed at exit), never to the user's cache.
+"""
+
+import atexit
+import os
+import shutil
+import tempfile
 
 import jax
 import pytest
+
+if "MAGPEND_SWEEP_JAX_CACHE" not in os.environ:
+    _cache = tempfile.mkdtemp(prefix="magpend-test-jax-cache-")
+    os.environ["MAGPEND_SWEEP_JAX_CACHE"] = _cache
+    atexit.register(shutil.rmtree, _cache, ignore_errors=True)
 
 import kernels as K
 

@@ -399,6 +399,70 @@ def test_bad_input_creates_nothing(work, capsys):
     assert rc == 2 and "does not exist" in capsys.readouterr().err
 
 
+# -- worker setup: compile cache and core pinning ---------------------------------------------
+
+
+def test_compile_cache_cold_warm_and_off_give_identical_data(work, cfg, reference, monkeypatch):
+    cache = work / "jax_cache"
+    monkeypatch.setenv("MAGPEND_SWEEP_JAX_CACHE", str(cache))  # spawned workers inherit it
+    cold, warm, off = (work / f"cache_{tag}.zarr" for tag in ("cold", "warm", "off"))
+    run_sweep(cfg, cold, workers=2, quiet=True)
+    entries = sorted(p.name for p in cache.iterdir())
+    assert any(name.startswith("jit__advance") for name in entries), entries
+    run_sweep(cfg, warm, workers=2, quiet=True)
+    assert sorted(p.name for p in cache.iterdir()) == entries  # all loaded, nothing new
+    monkeypatch.setenv("MAGPEND_SWEEP_JAX_CACHE", "off")
+    run_sweep(cfg, off, workers=2, quiet=True)
+    for store in (cold, warm, off):
+        assert_same_data(reference, store)
+
+
+def test_pin_process_pins_every_thread_including_xla_s(tmp_path):
+    if not hasattr(os, "sched_setaffinity"):
+        pytest.skip("no sched_setaffinity on this platform")
+    core = max(os.sched_getaffinity(0))
+    code = (
+        "import os, threading\n"
+        "from sweep.tasks import pin_process\n"
+        "threading.Thread(target=lambda: None).start()\n"  # a thread started before pinning
+        f"assert pin_process({core})\n"
+        "import jax.numpy as jnp\n"
+        "float(jnp.sum(jnp.arange(1e6)))\n"  # starts the CPU backend and its thread pool
+        "tids = os.listdir('/proc/self/task')\n"
+        "print(len(tids), sorted({tuple(os.sched_getaffinity(int(t))) for t in tids}))\n"
+    )
+    r = subprocess.run(
+        [sys.executable, "-c", code], env=_env(), capture_output=True, text=True, timeout=120
+    )
+    assert r.returncode == 0, r.stderr
+    n_threads, affinities = r.stdout.split(" ", 1)
+    assert int(n_threads) > 1
+    assert affinities.strip() == str([(core,)])
+
+
+def test_local_workers_get_one_core_each():
+    from distributed import Client, LocalCluster
+
+    from sweep.engine import _setup_workers
+    from sweep.tasks import local_cores
+
+    usable = sorted(os.sched_getaffinity(0))
+    assert local_cores(len(usable) + 1) is None  # oversubscribed: the OS spreads them
+    assert local_cores(1) == usable[:1]
+    with (
+        LocalCluster(
+            n_workers=2, threads_per_worker=1, processes=True, dashboard_address=None
+        ) as cluster,
+        Client(cluster) as client,
+    ):
+        _setup_workers(client, pin=True)
+        got = client.run(lambda: sorted(os.sched_getaffinity(0)))
+    if len(usable) >= 2:
+        assert sorted(tuple(v) for v in got.values()) == [(usable[0],), (usable[1],)]
+    else:  # one core: nothing pinned
+        assert all(v == usable for v in got.values())
+
+
 # -- an external Dask cluster -----------------------------------------------------------------
 
 

@@ -55,6 +55,13 @@ class Thresholds(NamedTuple):
     p_singular: float = 0.999
 
 
+#: simulated time (s) between two compactions of the batch (integrate_metrics), but at least
+#: MIN_SEGMENT_STEPS steps: a segment costs ~1 ms of dispatch and host sync, which the
+#: averaged model's 0.1 s steps would otherwise pay every 5 steps (measured on the default
+#: grid, 1 core: 85k points/s at 5 steps, 108k at 20, 79k at 200)
+SEGMENT_TIME = 0.5
+MIN_SEGMENT_STEPS = 20
+
 #: narrowest batch the kernels run (see integrate_metrics)
 MIN_WIDTH = 8
 
@@ -312,9 +319,16 @@ def _batch_tree(tree, B: int, dtype):
     return jax.tree_util.tree_map(leaf, tree)
 
 
+@jax.jit
 def _take_lanes(tree, sel):
-    """tree with its lanes (last axis) picked by ``sel``; 0-d leaves are shared by all lanes."""
-    return jax.tree_util.tree_map(lambda v: v if jnp.ndim(v) == 0 else v[..., sel], tree)
+    """tree with its lanes (last axis) picked by ``sel``; 0-d leaves are shared by all lanes.
+
+    One compiled gather for the whole tree: indexing each leaf eagerly cost ~0.6 ms per leaf,
+    which for the averaged model's short chunks was half of the run time.
+    """
+    return jax.tree_util.tree_map(
+        lambda v: v if v.ndim == 0 else jnp.take(v, sel, axis=-1, mode="clip"), tree
+    )
 
 
 def integrate_metrics(
@@ -328,16 +342,17 @@ def integrate_metrics(
     t_end: float,
     thresholds: Thresholds | None = None,
     early_exit: bool = True,
-    segment_steps: int = 500,
+    segment_steps: int | None = None,
     min_bucket: int = 16,
 ) -> dict[str, np.ndarray]:
     """integrate_metrics(model, controller, y0, params, gains, *, dt, t_end, ...) -> metrics.
 
     y0: (n_state, B) initial states; params, gains, thresholds: fields broadcastable to (B,).
     Returns a dict of numpy arrays of shape (B,) named as METRIC_NAMES. With
-    ``early_exit`` the batch is advanced in segments of ``segment_steps`` steps, each leaving
-    as soon as no trajectory is active, and compacted to the still-active trajectories (padded
-    to a power of two, at least ``min_bucket``) whenever they fill half of it or less.
+    ``early_exit`` the batch is advanced in segments of ``segment_steps`` steps (default: the
+    steps of SEGMENT_TIME = 0.5 s, at least MIN_SEGMENT_STEPS), each leaving as soon as no
+    trajectory is active, and compacted to the still-active trajectories (padded to a power
+    of two, at least ``min_bucket``) whenever they fill half of it or less.
     """
     y0 = jnp.asarray(y0)
     dtype = y0.dtype
@@ -348,6 +363,8 @@ def integrate_metrics(
     # padding to MIN_WIDTH keeps every trajectory on the same code path whatever its batch.
     B = max(n_points, MIN_WIDTH)
     n_steps = n_steps_for(dt, t_end)
+    if segment_steps is None:
+        segment_steps = max(MIN_SEGMENT_STEPS, round(SEGMENT_TIME / dt))
     p = _batch_tree(params, n_points, dtype)
     g = _batch_tree(gains, n_points, dtype)
     th = _batch_tree(thresholds or Thresholds(), n_points, dtype)

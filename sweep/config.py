@@ -102,7 +102,7 @@ class ControlSection(_Strict):
 class IntegratorSection(_Strict):
     dt: Annotated[float, Field(gt=0, le=0.1)] = 1e-3
     #: step of the averaged model (s): it resolves only the slow envelope (beating) time scale
-    averaged_dt: Annotated[float, Field(gt=0, le=0.5)] = 0.05
+    averaged_dt: Annotated[float, Field(gt=0, le=0.5)] = 0.1
     t_end: Positive = 20.0
     precision: Literal["float64", "float32"] = "float64"
     early_exit: bool = True

@@ -125,6 +125,33 @@ def test_fig13_localization_times_agree_full_vs_averaged():
     assert (rel < 0.10).all(), rel
 
 
+def test_default_averaged_step_is_converged_on_the_default_grid():
+    """The averaged model's default step (integrator.averaged_dt) against a step 8x smaller
+    on every 23rd point of configs/default.toml: the labels agree where the step cannot
+    matter much, and the localization times are close. Measured on all 76,032 points:
+    labels 99.50 % equal, median |dt_reach| 1.4 ms (0.2 s: 98.5 %, 5.8 ms)."""
+    from pathlib import Path
+
+    from sweep.config import load_config
+
+    path = Path(__file__).resolve().parents[1] / "configs" / "default.toml"
+    cfg = load_config(path, ["model.kind='averaged'"])
+    fine = load_config(path, ["model.kind='averaged'", f"integrator.averaged_dt={DT_FINE}"])
+    assert cfg.integrator.averaged_dt == 8 * DT_FINE
+    coords = cfg.grid_coords()
+    mesh = np.meshgrid(*coords.values(), indexing="ij")
+    pts = {k: m.ravel()[::23] for k, m in zip(coords, mesh, strict=True)}
+    a, b = evaluate_points(cfg, pts), evaluate_points(fine, pts)
+    assert 0.1 < b["success"].mean() < 0.9  # both labels present
+    assert np.mean(a["success"] == b["success"]) >= 0.985
+    both = np.isfinite(a["t_reach"]) & np.isfinite(b["t_reach"])
+    assert both.sum() > 100
+    assert np.median(np.abs(a["t_reach"] - b["t_reach"])[both]) < 0.01
+
+
+DT_FINE = 0.0125
+
+
 def test_envelope_and_epd_integrate_the_same_dynamics():
     """Away from P = +-1 both averaged forms give the same trajectory (to RK4 accuracy)."""
     p = K.model_params(K.PRESETS["small"], 1e-9)

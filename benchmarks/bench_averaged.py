@@ -12,6 +12,8 @@ Usage: python benchmarks/bench_averaged.py [CONFIG]   (default configs/default.t
 from __future__ import annotations
 
 import datetime as dt
+import json
+import os
 import subprocess
 import sys
 import tempfile
@@ -29,8 +31,10 @@ def sweep(config: Path, store: Path, *sets: str) -> float:
     cmd = [sys.executable, "-m", "sweep.cli", "run", str(config), "-o", str(store), "-q"]
     for s in sets:
         cmd += ["--set", s]
+    # the workers' compilation cache in the store's (fresh) directory: every run is cold
+    env = dict(os.environ, MAGPEND_SWEEP_JAX_CACHE=str(store.parent / "jax_cache"))
     t0 = time.perf_counter()
-    subprocess.run(cmd, check=True, cwd=ROOT)
+    subprocess.run(cmd, check=True, cwd=ROOT, env=env)
     return time.perf_counter() - t0
 
 
@@ -49,9 +53,25 @@ def interior(labels: np.ndarray, axes: tuple[int, ...], periodic: tuple[int, ...
     return keep
 
 
-def kernel_rates(config: Path, n_full: int = 2048, repeats: int = 3) -> dict[str, float]:
-    """Points per second of ``evaluate_points`` alone (compile excluded, best of repeats):
-    the full model on a random subset of the grid, the averaged model on all of it."""
+def kernel_rates(config: Path, n_full: int = 8192, repeats: int = 3) -> dict[str, float]:
+    """Points per second of ``evaluate_points`` alone on one core, as a sweep worker runs it
+    (a child process pinned to one core; compile excluded, best of repeats): the full model
+    on a random subset of the grid, the averaged model on all of it."""
+    out = subprocess.run(
+        [sys.executable, __file__, "--kernel-child", str(config), str(n_full), str(repeats)],
+        check=True,
+        capture_output=True,
+        text=True,
+        cwd=ROOT,
+    )
+    return json.loads(out.stdout.strip().splitlines()[-1])
+
+
+def _kernel_child(config: Path, n_full: int, repeats: int) -> dict[str, float]:
+    sys.path.insert(0, str(ROOT))
+    from sweep.tasks import pin_process
+
+    pin_process(min(os.sched_getaffinity(0)))  # before JAX starts: a one-thread XLA pool
     from sweep.batch import evaluate_points
     from sweep.config import load_config
 
@@ -82,6 +102,10 @@ def kernel_rates(config: Path, n_full: int = 2048, repeats: int = 3) -> dict[str
 
 
 def main() -> None:
+    if len(sys.argv) > 1 and sys.argv[1] == "--kernel-child":
+        rates = _kernel_child(Path(sys.argv[2]), int(sys.argv[3]), int(sys.argv[4]))
+        print(json.dumps(rates))
+        return
     config = Path(sys.argv[1]) if len(sys.argv) > 1 else ROOT / "configs" / "default.toml"
     with tempfile.TemporaryDirectory() as tmp:
         tmp = Path(tmp)
@@ -111,7 +135,7 @@ def main() -> None:
         "neighbours along E0, P0, Delta0 in the full-model map).",
         "",
         "| model | `sweep run` wall (s) | points/s end to end | vs full | kernel points/s "
-        "(1 process, warm) | vs full | agreement (all) | (away from boundaries) |",
+        "(1 core, warm) | vs full | agreement (all) | (away from boundaries) |",
         "| --- | --- | --- | --- | --- | --- | --- | --- |",
     ]
     kernel = kernel_rates(config)

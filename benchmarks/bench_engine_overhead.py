@@ -39,8 +39,11 @@ QUICK = ["grid.E0={start = 5.0, stop = 40.0, num = 4}", "integrator.t_end=5.0"]
 
 
 def _env() -> dict[str, str]:
+    """Child environment: the repo on the path and the workers' compilation cache in a fresh
+    directory, so both paths compile everything they run (cold, like for like)."""
     env = dict(os.environ)
     env["PYTHONPATH"] = os.pathsep.join([str(ROOT), env.get("PYTHONPATH", "")])
+    env["MAGPEND_SWEEP_JAX_CACHE"] = tempfile.mkdtemp(prefix="magpend-bench-cache-")
     return env
 
 
@@ -66,8 +69,17 @@ def _eval_chunk(job):
     return steps, time.perf_counter() - t0
 
 
-def _pool_init():
+def _pool_init(cores):
+    """Set a pool process up as a sweep worker is: one core of its own (taken from the
+    queue before JAX starts), float64, the compilation cache of $MAGPEND_SWEEP_JAX_CACHE."""
+    from sweep.tasks import enable_compile_cache, pin_process
+
+    core = cores.get()
+    if core is not None:
+        pin_process(core)
     import kernels  # noqa: F401  (x64, as on a sweep worker)
+
+    enable_compile_cache()
 
 
 def child_baseline(config: str, workers: int, sets: list[str]) -> None:
@@ -79,7 +91,13 @@ def child_baseline(config: str, workers: int, sets: list[str]) -> None:
     cfg = load_config(config, sets)
     grid = Grid.from_config(cfg)
     jobs = [(cfg, grid, c) for c in grid.chunk_ids()]
-    with mp.get_context("spawn").Pool(workers, initializer=_pool_init) as pool:
+    from sweep.tasks import local_cores
+
+    ctx = mp.get_context("spawn")
+    cores = ctx.Queue()
+    for core in local_cores(workers) or [None] * workers:
+        cores.put(core)
+    with ctx.Pool(workers, initializer=_pool_init, initargs=(cores,)) as pool:
         res = list(pool.imap_unordered(_eval_chunk, jobs, chunksize=1))
     print(
         json.dumps(
@@ -98,9 +116,11 @@ def child_baseline(config: str, workers: int, sets: list[str]) -> None:
 
 def run_baseline(config: str, workers: int, sets: list[str]) -> dict:
     cmd = [sys.executable, __file__, "--child-baseline", config, str(workers), *sets]
+    env = _env()
     t0 = time.perf_counter()
-    r = subprocess.run(cmd, env=_env(), capture_output=True, text=True, cwd=ROOT)
+    r = subprocess.run(cmd, env=env, capture_output=True, text=True, cwd=ROOT)
     wall = time.perf_counter() - t0
+    shutil.rmtree(env["MAGPEND_SWEEP_JAX_CACHE"], ignore_errors=True)
     if r.returncode:
         raise RuntimeError(f"baseline failed: {r.stderr.strip()[-2000:]}")
     return dict(json.loads(r.stdout.strip().splitlines()[-1]), wall=wall)
@@ -114,9 +134,11 @@ def run_engine(config: str, workers: int, sets: list[str], tmp: Path) -> dict:
     shutil.rmtree(store, ignore_errors=True)
     cmd = [sys.executable, "-m", "sweep.cli", "run", config, "-o", str(store), "-q"]
     cmd += ["--workers", str(workers), *_sets(sets)]
+    env = _env()
     t0 = time.perf_counter()
-    r = subprocess.run(cmd, env=_env(), capture_output=True, text=True, cwd=ROOT)
+    r = subprocess.run(cmd, env=env, capture_output=True, text=True, cwd=ROOT)
     wall = time.perf_counter() - t0
+    shutil.rmtree(env["MAGPEND_SWEEP_JAX_CACHE"], ignore_errors=True)
     if r.returncode:
         raise RuntimeError(f"sweep run failed: {r.stderr.strip()[-2000:]}")
     ds = xr.open_zarr(store)

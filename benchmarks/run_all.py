@@ -411,22 +411,25 @@ def sweep_chunk(args) -> int:
 
 
 def run_sweep(args, n: int, extra_env: dict | None = None, label: str = "sweep_run") -> dict:
-    """`sweep run` end to end on a temp config and store; plus a near-zero-horizon run of the
-    same grid (t_end = 10 dt) for the fixed costs (start, dask, compile, store)."""
+    """`sweep run` end to end on a temp config and store, with the workers' persistent
+    compilation cache in a fresh directory: first cold (every program compiled), then warm
+    (the same command again, programs loaded); plus near-zero-horizon runs of the same grid
+    (t_end = 10 dt) for the fixed costs (start-up, dask, compile, store), cold and warm."""
     tmp = Path(tempfile.mkdtemp(prefix="magpend-bench-"))
     out = {"name": label, "B": n}
     try:
         chunk = sweep_chunk(args)
         base_env = dict(os.environ, **(extra_env or {}))
         base_env["PYTHONPATH"] = os.pathsep.join([str(ROOT), base_env.get("PYTHONPATH", "")])
-        runs = [("full", args.t_end, {}), ("fixed_costs", 10 * args.dt, {})]
-        if getattr(args, "sweep_cache", False):  # JAX's persistent compilation cache, cold/warm
-            cache = {
-                "JAX_COMPILATION_CACHE_DIR": str(tmp / "jax_cache"),
-                "JAX_PERSISTENT_CACHE_MIN_COMPILE_TIME_SECS": "0",
-                "JAX_PERSISTENT_CACHE_MIN_ENTRY_SIZE_BYTES": "0",
-            }
-            runs += [("cache_cold", args.t_end, cache), ("cache_warm", args.t_end, cache)]
+        base_env.pop("JAX_COMPILATION_CACHE_DIR", None)  # the workers' own cache setting
+        cache = {"MAGPEND_SWEEP_JAX_CACHE": str(tmp / "jax_cache")}
+        cache_fixed = {"MAGPEND_SWEEP_JAX_CACHE": str(tmp / "jax_cache_fixed")}
+        runs = [
+            ("full", args.t_end, cache),  # cold
+            ("warm", args.t_end, cache),
+            ("fixed_costs", 10 * args.dt, cache_fixed),  # cold
+            ("fixed_costs_warm", 10 * args.dt, cache_fixed),
+        ]
         for tag, t_end, more in runs:
             env = dict(base_env, **more)
             cfg = tmp / f"bench_{tag}.toml"
@@ -449,6 +452,8 @@ def run_sweep(args, n: int, extra_env: dict | None = None, label: str = "sweep_r
                 out["cpu_s"] = own
                 out["labels"], out["points"] = read_sweep_labels(store)
                 out["config"] = cfg.read_text()
+            if tag == "warm":
+                out["warm_labels"], _ = read_sweep_labels(store)
         out["walls"] = [out["full_wall"]]
     finally:
         shutil.rmtree(tmp, ignore_errors=True)
@@ -636,24 +641,31 @@ def build_report(results: dict[str, dict], agree: dict, info: dict, args) -> str
         + "), SPEC section 7 targets:"
     )
     L.append("")
-    L.append("| peer | target | project integrator (2 cores) | met | `sweep run` | met |")
-    L.append("|---|---|---|---|---|---|")
+    L.append(
+        "| peer | target | project integrator (2 cores) | met | `sweep run`, cold cache | met "
+        "| `sweep run`, warm cache | met |"
+    )
+    L.append("|---|---|---|---|---|---|---|---|")
     proj = results.get("project")
     sw = results.get("sweep_run")
     sw_ok = sw is not None and not sw.get("failed")
     for peer, tgt in TARGETS.items():
         r = results.get(peer)
         if r is None or r.get("failed") or proj is None or proj.get("failed"):
-            L.append(f"| {peer} | >= {tgt:g} | n/a | | n/a | |")
+            L.append(f"| {peer} | >= {tgt:g} | n/a | | n/a | | n/a | |")
             continue
         ratio, cell = ratio_cell(proj, r, n_steps)
-        cell_sw, met_sw = ("not run", "") if sw is None else ("not available", "")
-        if sw_ok:
-            rs = rate(sw, n_steps) / rate(r, n_steps)
-            cell_sw, met_sw = f"{rs:.2f}", "yes" if rs >= tgt else "NO"
+        cells = []
+        for key in ("full_wall", "warm_wall"):
+            if not sw_ok:
+                cells.append("not run | " if sw is None else "not available | ")
+                continue
+            rs = rate(dict(sw, walls=[sw[key]]), n_steps) / rate(r, n_steps)
+            cells.append(f"{rs:.2f} | {'yes' if rs >= tgt else 'NO'}")
         L.append(
             f"| {peer} | >= {tgt:g} | {cell} | {'yes' if ratio >= tgt else 'NO'} | "
-            f"{cell_sw} | {met_sw} |"
+            + " | ".join(cells)
+            + " |"
         )
     extra = []
     for a, b in (
@@ -670,30 +682,25 @@ def build_report(results: dict[str, dict], agree: dict, info: dict, args) -> str
         L.append("Same-setting pairs: " + "; ".join(extra) + ".")
     if sw_ok:
         L.append("")
-        fixed = sw.get("fixed_costs_wall", math.nan)
-        net = sw["full_wall"] - fixed
-        marg = f"{sw['B'] * n_steps / net / 1e6:.2f}" if net > 0.1 * sw["full_wall"] else "n/a"
+        fixed, fixed_w = sw["fixed_costs_wall"], sw["fixed_costs_warm_wall"]
+        cold, warm = sw["full_wall"], sw["warm_wall"]
+
+        def marginal(wall, fix):
+            net = wall - fix
+            return f"{sw['B'] * n_steps / net / 1e6:.2f}" if net > 0.1 * wall else "n/a"
 
         L.append(
-            f"`sweep run`: {sw['B']} grid points, workers 2, chunk_points "
-            f"{sweep_chunk(args)}: {sw['full_wall']:.2f} s end to "
-            f"end ({rate(sw, n_steps) / 1e6:.2f} M traj-steps/s), of which about {fixed:.2f} s "
-            f"are fixed costs (the same grid at t_end = 10 dt: start-up, dask, compile, store); "
-            f"marginal rate {marg} M traj-steps/s. Labels vs the project's integrator "
-            f"on the same grid points: {sw.get('agree_txt', 'n/a')}."
+            f"`sweep run`: {sw['B']} grid points, 2 local workers (one core each), chunk_points "
+            f"{sweep_chunk(args)}, the workers' compilation cache in a fresh directory: "
+            f"{cold:.2f} s end to end cold ({sw['B'] * n_steps / cold / 1e6:.2f} M "
+            f"traj-steps/s), {warm:.2f} s warm, the same command again "
+            f"({sw['B'] * n_steps / warm / 1e6:.2f} M traj-steps/s). Fixed costs (the same "
+            f"grid at t_end = 10 dt: start-up, dask, compile, store): {fixed:.2f} s cold, "
+            f"{fixed_w:.2f} s warm; marginal rate {marginal(cold, fixed)} M traj-steps/s cold, "
+            f"{marginal(warm, fixed_w)} warm. Labels vs the project's integrator on the same "
+            f"grid points: {sw.get('agree_txt', 'n/a')} (warm run: "
+            f"{sw.get('warm_agree_txt', 'n/a')})."
         )
-        if "cache_warm_wall" in sw:
-            warm = sw["cache_warm_wall"]
-            L.append(
-                f"With JAX's persistent compilation cache (JAX_COMPILATION_CACHE_DIR): "
-                f"{sw['cache_cold_wall']:.2f} s cold, {warm:.2f} s warm "
-                f"({sw['B'] * n_steps / warm / 1e6:.2f} M traj-steps/s, "
-                f"{rate(dict(sw, walls=[warm]), n_steps) / rate(results['jax_fused'], n_steps):.2f}"
-                " of the hand-fused reference)."
-                if results.get("jax_fused") and not results["jax_fused"].get("failed")
-                else f"With JAX's persistent compilation cache: {sw['cache_cold_wall']:.2f} s "
-                f"cold, {warm:.2f} s warm."
-            )
     elif sw is not None:
         L.append("")
         L.append(f"`sweep run`: {sw.get('error', 'not available yet')}")
@@ -749,11 +756,6 @@ def main(argv=None) -> int:
     )
     ap.add_argument(
         "--chunk-points", type=int, help="chunk_points of `sweep run` (default 4096; 64 quick)"
-    )
-    ap.add_argument(
-        "--sweep-cache",
-        action="store_true",
-        help="also run `sweep run` twice with JAX's persistent compilation cache (cold, warm)",
     )
     ap.add_argument("--no-sweep", action="store_true", help="skip `sweep run`")
     ap.add_argument(
@@ -830,13 +832,17 @@ def main(argv=None) -> int:
                     ref = _labels(grid_ref["labels"])
                     agree = float(np.mean(ref == sw["labels"]))
                     sw["agree_txt"] = f"{agree * 100:.2f}% of {len(ref)}"
+                    agree_w = float(np.mean(ref == sw["warm_labels"]))
+                    sw["warm_agree_txt"] = f"{agree_w * 100:.2f}% of {len(ref)}"
                     sw["steps"] = grid_ref["steps"]
                 sw["cores"] = 2
                 sw.pop("points")
                 sw.pop("labels")
+                sw.pop("warm_labels")
                 print(
-                    f"  sweep_run              {sw['full_wall']:.2f} s end to end "
-                    f"(fixed costs {sw['fixed_costs_wall']:.2f} s), labels {sw['agree_txt']}"
+                    f"  sweep_run              {sw['full_wall']:.2f} s end to end cold, "
+                    f"{sw['warm_wall']:.2f} s warm (fixed costs {sw['fixed_costs_wall']:.2f} s "
+                    f"cold, {sw['fixed_costs_warm_wall']:.2f} s warm), labels {sw['agree_txt']}"
                 )
             else:
                 print(f"  sweep_run: failed: {sw.get('error')}")

@@ -10,6 +10,7 @@ are independent of the batch it shares and of how that batch is compacted.
 
 from __future__ import annotations
 
+import math
 from enum import IntEnum
 from functools import partial
 from typing import NamedTuple
@@ -61,6 +62,11 @@ class Thresholds(NamedTuple):
 #: grid, 1 core: 85k points/s at 5 steps, 108k at 20, 79k at 200)
 SEGMENT_TIME = 0.5
 MIN_SEGMENT_STEPS = 20
+#: lane-steps below which a segment costs more in dispatch (and a compiled bucket shape) than
+#: it computes: the batch is not compacted narrower than this over the segment's steps (full
+#: model, 500-step segments: 64 lanes; averaged model, 20-step segments: 1024 lanes; measured
+#: on the default grid, averaged: a cold sweep 12.2 -> 8.7 s, warm 6.3 -> 5.1 s)
+MIN_SEGMENT_WORK = 16384
 
 #: narrowest batch the kernels run (see integrate_metrics)
 MIN_WIDTH = 8
@@ -343,7 +349,7 @@ def integrate_metrics(
     thresholds: Thresholds | None = None,
     early_exit: bool = True,
     segment_steps: int | None = None,
-    min_bucket: int = 16,
+    min_bucket: int | None = None,
 ) -> dict[str, np.ndarray]:
     """integrate_metrics(model, controller, y0, params, gains, *, dt, t_end, ...) -> metrics.
 
@@ -352,7 +358,8 @@ def integrate_metrics(
     ``early_exit`` the batch is advanced in segments of ``segment_steps`` steps (default: the
     steps of SEGMENT_TIME = 0.5 s, at least MIN_SEGMENT_STEPS), each leaving as soon as no
     trajectory is active, and compacted to the still-active trajectories (padded to a power
-    of two, at least ``min_bucket``) whenever they fill half of it or less.
+    of two, at least ``min_bucket``, default MIN_SEGMENT_WORK / segment_steps) whenever
+    they fill half of it or less.
     """
     y0 = jnp.asarray(y0)
     dtype = y0.dtype
@@ -365,6 +372,8 @@ def integrate_metrics(
     n_steps = n_steps_for(dt, t_end)
     if segment_steps is None:
         segment_steps = max(MIN_SEGMENT_STEPS, round(SEGMENT_TIME / dt))
+    if min_bucket is None:  # a bucket's segment does at least MIN_SEGMENT_WORK lane-steps
+        min_bucket = 1 << max(0, math.ceil(MIN_SEGMENT_WORK / segment_steps) - 1).bit_length()
     p = _batch_tree(params, n_points, dtype)
     g = _batch_tree(gains, n_points, dtype)
     th = _batch_tree(thresholds or Thresholds(), n_points, dtype)

@@ -11,7 +11,6 @@ are independent of the batch it shares and of how that batch is compacted.
 from __future__ import annotations
 
 import math
-from enum import IntEnum
 from functools import partial
 from typing import NamedTuple
 
@@ -21,29 +20,9 @@ import numpy as np
 
 from ._control import Controller, Gains
 from ._models import Model
+from ._names import Status
 from ._params import ModelParams
 from ._rk import RK4, rk_step
-
-
-class Status(IntEnum):
-    """Per-trajectory status codes (the ``status`` metric)."""
-
-    OK = 0
-    NONFINITE = 1
-    INVALID = 2
-    SINGULAR = 3
-
-    @property
-    def meaning(self) -> str:
-        return STATUS_MEANINGS[self]
-
-
-STATUS_MEANINGS = {
-    Status.OK: "ok",
-    Status.NONFINITE: "non_finite_state",
-    Status.INVALID: "left_model_validity",
-    Status.SINGULAR: "frozen_at_singular_boundary",
-}
 
 
 class Thresholds(NamedTuple):
@@ -70,21 +49,6 @@ MIN_SEGMENT_WORK = 16384
 
 #: narrowest batch the kernels run (see integrate_metrics)
 MIN_WIDTH = 8
-
-METRIC_NAMES = (
-    "t_reach",
-    "held",
-    "success",
-    "E_reach",
-    "P_min",
-    "P_max",
-    "P_end",
-    "E_end",
-    "i_peak",
-    "coil_energy",
-    "t_stop",
-    "status",
-)
 
 
 class _Carry(NamedTuple):

@@ -1,4 +1,4 @@
-"""Rig parameters: Table 2 presets and the derived quantities (8).
+"""Rig parameters: the derived quantities (8) of the Table 2 presets (kernels._rig).
 
 Units follow the paper: angles in rad, time in s, torques in N m, currents in A.
 The derived ``zeta1``, ``zeta2`` and ``alpha`` are called unitless in the paper; by (8) they
@@ -13,56 +13,9 @@ from typing import NamedTuple
 import jax.numpy as jnp
 from jax import Array
 
+from ._rig import PRESETS, RIG_FIELDS, RigParams  # noqa: F401  (Table 2 lives there)
+
 ArrayLike = Array | float
-
-
-class RigParams(NamedTuple):
-    """Table 2 values (plus the coil of Table 1). Fields may be floats or batch arrays.
-
-    a: magnetic potential strength (2), N m rad / A; b: its width (2), rad^2;
-    c1, c2: Coulomb friction torques, N m; ce: coupling-spring damping, N m s / rad;
-    ke: coupling stiffness, N m / rad; J: moment of inertia, kg m^2; mgs: gravity torque, N m;
-    R: coil resistance, ohm; L: coil inductance, H (Table 1).
-    """
-
-    a: ArrayLike
-    b: ArrayLike
-    c1: ArrayLike
-    c2: ArrayLike
-    ce: ArrayLike
-    ke: ArrayLike
-    J: ArrayLike
-    mgs: ArrayLike
-    R: ArrayLike = 10.9
-    L: ArrayLike = 22e-3
-
-
-#: Table 2 of the paper, "Large magnets" and "Small magnets" columns.
-PRESETS: dict[str, RigParams] = {
-    "large": RigParams(
-        a=8.036e-3,
-        b=30.810e-3,
-        c1=2.500e-4,
-        c2=1.600e-4,
-        ce=9.615e-6,
-        ke=3.999e-3,
-        J=6.787e-4,
-        mgs=5.840e-2,
-    ),
-    "small": RigParams(
-        a=3.635e-3,
-        b=43.366e-3,
-        c1=3.114e-4,
-        c2=2.705e-4,
-        ce=9.615e-6,
-        ke=3.999e-3,
-        J=5.675e-4,
-        mgs=5.018e-2,
-    ),
-}
-
-#: Names of RigParams fields a config may override.
-RIG_FIELDS: tuple[str, ...] = RigParams._fields
 
 
 class ModelParams(NamedTuple):

@@ -37,8 +37,7 @@ class Problem:
             model = K.ENVELOPE if cfg.model.averaged_form == "envelope" else K.EPD
         ctrl = K.Controller(law=cfg.control.law, coils=cfg.control.coils, target=cfg.control.target)
         dtype = np.float32 if cfg.integrator.precision == "float32" else np.float64
-        dt = cfg.integrator.dt if cfg.model.kind == "full" else cfg.integrator.averaged_dt
-        return cls(model, ctrl, dt, cfg.integrator.t_end, dtype)
+        return cls(model, ctrl, cfg.model_dt, cfg.integrator.t_end, dtype)
 
 
 def rig_params(cfg: Config, points: dict[str, np.ndarray] | None = None) -> K.RigParams:

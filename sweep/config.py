@@ -300,6 +300,12 @@ class Config(_Strict):
         return self
 
     # -- derived views ---------------------------------------------------------------------
+    @property
+    def model_dt(self) -> float:
+        """The step the chosen model takes (s): integrator.dt for the full model,
+        integrator.averaged_dt for the averaged one."""
+        return self.integrator.dt if self.model.kind == "full" else self.integrator.averaged_dt
+
     def grid_coords(self) -> dict[str, np.ndarray]:
         """Every sweep dimension with its values, in store order (core dims always present:
         a dimension the grid omits takes the [control] gain or [simulate] value)."""

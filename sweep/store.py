@@ -29,7 +29,6 @@ import numpy as np
 
 import kernels as K
 
-from .batch import Problem
 from .config import DIM_ATTRS, Config, ConfigError
 from .grid import Grid, check_region
 
@@ -147,7 +146,7 @@ def global_attrs(cfg: Config, name: str = "") -> dict[str, Any]:
         "control_law": cfg.control.law,
         "target": cfg.control.target,
         "integrator": "RK4",
-        "dt": Problem.from_config(cfg).dt,  # the step the model actually takes (s)
+        "dt": cfg.model_dt,  # the step the model actually takes (s)
         "t_end": cfg.integrator.t_end,
         "precision": cfg.integrator.precision,
         "early_exit": int(cfg.integrator.early_exit),

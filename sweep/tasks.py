@@ -2,7 +2,8 @@
 
 Unpickling ``compute_chunk`` on a worker imports this module, hence ``kernels``, which
 enables JAX float64 before anything is traced; ``JaxSetup`` does the same explicitly when a
-worker joins (local or remote) and checks it.
+worker joins (local or remote) and checks it. The module itself imports no JAX (the client
+imports it to reference ``compute_chunk``); the task loads ``sweep.batch`` on the worker.
 """
 
 from __future__ import annotations
@@ -18,7 +19,6 @@ from distributed.diagnostics.plugin import WorkerPlugin
 
 import kernels as K  # noqa: F401  (x64 on in every process that runs a task)
 
-from .batch import Problem, evaluate_points
 from .config import Config
 from .grid import Grid
 from .store import write_chunk
@@ -30,6 +30,8 @@ def compute_chunk(store: str, cfg: Config, grid: Grid, chunk: int) -> dict[str, 
     Runs on a worker. Writes every data variable of the chunk's block, then its ``done`` block.
     Returns only numbers: points, trajectory steps, successes, seconds.
     """
+    from .batch import evaluate_points  # JAX: loaded on the worker, never in the client
+
     t0 = time.perf_counter()
     points = grid.points(chunk)
     metrics = evaluate_points(
@@ -38,8 +40,7 @@ def compute_chunk(store: str, cfg: Config, grid: Grid, chunk: int) -> dict[str, 
     t1 = time.perf_counter()
     write_chunk(store, grid, chunk, metrics)
     t2 = time.perf_counter()
-    dt = Problem.from_config(cfg).dt
-    steps = int(np.rint(np.asarray(metrics["t_stop"], np.float64) / dt).sum())
+    steps = int(np.rint(np.asarray(metrics["t_stop"], np.float64) / cfg.model_dt).sum())
     return {
         "chunk": chunk,
         "points": len(points["E0"]),

@@ -60,11 +60,21 @@ def software_version() -> str:
         return "unknown"
 
 
+def save_dt_of(cfg: Config) -> float:
+    """The saving interval (s): simulate.save_dt as given; left at its default (0.01 s) it
+    becomes the model's step where the model steps more coarsely (the averaged model's
+    integrator.averaged_dt), so that `--set model.kind='averaged'` just works."""
+    s = cfg.simulate
+    if "save_dt" not in s.model_fields_set and not _whole(s.save_dt, cfg.model_dt):
+        return max(s.save_dt, cfg.model_dt)
+    return s.save_dt
+
+
 def check_simulate(cfg: Config) -> None:
     """Raise ConfigError for a [simulate] case that cannot run: save_dt not a whole number of
     the model's steps (integrator.dt, or integrator.averaged_dt for the averaged model) or not
     dividing t_end, or an initial state without energy."""
-    t_end, save_dt = cfg.integrator.t_end, cfg.simulate.save_dt
+    t_end, save_dt = cfg.integrator.t_end, save_dt_of(cfg)
     step = "dt" if cfg.model.kind == "full" else "averaged_dt"
     dt = getattr(cfg.integrator, step)
     if not _whole(save_dt, dt):
@@ -192,7 +202,7 @@ def simulate(cfg: Config, name: str = "simulate") -> xr.Dataset:
         g,
         dt=prob.dt,
         t_end=prob.t_end,
-        save_dt=cfg.simulate.save_dt,
+        save_dt=save_dt_of(cfg),
     )
     metrics = _metrics(cfg, prob, params, g, y0)
     series = _series(prob.model, prob.controller, jnp.asarray(t), jnp.asarray(y), params, g)
@@ -229,7 +239,7 @@ def simulate(cfg: Config, name: str = "simulate") -> xr.Dataset:
         "target": np.int32(c.target),
         "dt": prob.dt,
         "t_end": prob.t_end,
-        "save_dt": cfg.simulate.save_dt,
+        "save_dt": save_dt_of(cfg),
         "s_reach": cfg.success.s_reach,
         "s_hold": cfg.success.s_hold,
         "e_floor": cfg.success.e_floor,

@@ -89,7 +89,12 @@ MESSAGES = [
         '[model]\nkind = "averaged"\n[integrator]\nt_end = 1.01\n',
         "integrator.averaged_dt",
     ),
-    Case("averaged-save_dt", VALID, "simulate.save_dt", ('model.kind="averaged"',)),
+    Case(
+        "averaged-save_dt",
+        VALID,
+        "simulate.save_dt",
+        ('model.kind="averaged"', "simulate.save_dt=0.01"),
+    ),
 ]
 
 

@@ -171,3 +171,22 @@ def test_refuses_to_replace_a_folder_that_is_not_a_trajectory(tmp_path):
     with pytest.raises(ConfigError, match="not a `sweep simulate` output"):
         cli_simulate(args)
     assert sorted(p.name for p in tmp_path.rglob("*")) == ["basin.zarr", "zarr.json"]
+
+
+def test_default_save_dt_follows_a_coarser_model_step(tmp_path):
+    """save_dt left at its default (0.01 s) becomes the averaged model's step; given
+    explicitly, a value that is not a whole number of steps is refused naming the key."""
+    from sweep.simulate import check_simulate, save_dt_of
+
+    path = tmp_path / "case.toml"
+    path.write_text("[simulate]\nE0 = 30.0\nP0 = 0.02\nDelta0 = 3.14\n")
+    full = load_config(path)
+    averaged = load_config(path, ["model.kind='averaged'"])
+    assert save_dt_of(full) == 0.01
+    assert save_dt_of(averaged) == averaged.integrator.averaged_dt == 0.1
+    check_simulate(averaged)
+    ds = simulate(averaged)
+    np.testing.assert_allclose(np.diff(ds.t.values), 0.1)
+    assert ds.attrs["save_dt"] == 0.1
+    with pytest.raises(ConfigError, match=r"simulate\.save_dt"):
+        check_simulate(load_config(path, ["model.kind='averaged'", "simulate.save_dt=0.01"]))

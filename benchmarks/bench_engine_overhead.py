@@ -72,14 +72,9 @@ def _eval_chunk(job):
 def _pool_init(cores):
     """Set a pool process up as a sweep worker is: one core of its own (taken from the
     queue before JAX starts), float64, the compilation cache of $MAGPEND_SWEEP_JAX_CACHE."""
-    from sweep.tasks import enable_compile_cache, pin_process
+    from sweep.tasks import setup_worker_process
 
-    core = cores.get()
-    if core is not None:
-        pin_process(core)
-    import kernels  # noqa: F401  (x64, as on a sweep worker)
-
-    enable_compile_cache()
+    setup_worker_process(cores.get())
 
 
 def child_baseline(config: str, workers: int, sets: list[str]) -> None:

@@ -44,7 +44,7 @@ MIN_SEGMENT_STEPS = 20
 #: lane-steps below which a segment costs more in dispatch (and a compiled bucket shape) than
 #: it computes: the batch is not compacted narrower than this over the segment's steps (full
 #: model, 500-step segments: 64 lanes; averaged model, 20-step segments: 1024 lanes; measured
-#: on the default grid, averaged: a cold sweep 12.2 -> 8.7 s, warm 6.3 -> 5.1 s)
+#: on the default grid, 2-core Xeon, averaged: a cold sweep 12.2 -> 8.4 s, warm 6.3 -> 4.8 s)
 MIN_SEGMENT_WORK = 16384
 
 #: narrowest batch the kernels run (see integrate_metrics)

@@ -13,7 +13,7 @@ from typing import NamedTuple
 import jax.numpy as jnp
 from jax import Array
 
-from ._rig import PRESETS, RIG_FIELDS, RigParams  # noqa: F401  (Table 2 lives there)
+from ._rig import RigParams  # Table 2 and the record live there, JAX-free
 
 ArrayLike = Array | float
 

@@ -75,8 +75,8 @@ def check_simulate(cfg: Config) -> None:
     the model's steps (integrator.dt, or integrator.averaged_dt for the averaged model) or not
     dividing t_end, or an initial state without energy."""
     t_end, save_dt = cfg.integrator.t_end, save_dt_of(cfg)
-    step = "dt" if cfg.model.kind == "full" else "averaged_dt"
-    dt = getattr(cfg.integrator, step)
+    step = "dt" if cfg.model.kind == "full" else "averaged_dt"  # the key to name
+    dt = cfg.model_dt
     if not _whole(save_dt, dt):
         raise ConfigError(
             f"simulate.save_dt = {save_dt} must be a whole multiple of the {cfg.model.kind} "

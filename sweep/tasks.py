@@ -70,15 +70,25 @@ class JaxSetup(WorkerPlugin):
         self.cores = cores
 
     def setup(self, worker=None):
+        core = None
         if self.cores and worker is not None and isinstance(worker.name, int):
-            pin_process(self.cores[worker.name % len(self.cores)])
-        import jax
+            core = self.cores[worker.name % len(self.cores)]
+        setup_worker_process(core)
 
-        import kernels  # noqa: F401
 
-        if not jax.config.jax_enable_x64:
-            raise RuntimeError("JAX float64 is off on this worker after importing kernels")
-        enable_compile_cache()
+def setup_worker_process(core: int | None = None) -> None:
+    """What makes a process a sweep worker: pinned to ``core`` (if given) before JAX starts,
+    JAX float64 on (checked), the persistent compilation cache on. JaxSetup runs it on every
+    Dask worker; the engine-overhead benchmark runs it in its baseline pool."""
+    if core is not None:
+        pin_process(core)
+    import jax
+
+    import kernels  # noqa: F401
+
+    if not jax.config.jax_enable_x64:
+        raise RuntimeError("JAX float64 is off on this worker after importing kernels")
+    enable_compile_cache()
 
 
 #: environment variable naming the persistent compilation cache of the workers ("off": none)

@@ -54,3 +54,11 @@ def test_sweep_client_imports_no_jax(tmp_path):
     )
     assert out == "t_reach a False"
     assert (tmp_path / "t.zarr" / "zarr.json").exists()
+
+
+def test_every_public_kernels_name_resolves():
+    import kernels
+
+    missing = [n for n in kernels.__all__ if not hasattr(kernels, n)]
+    assert not missing, missing
+    assert "integrate_metrics" in kernels.__all__ and "Status" in kernels.__all__

@@ -148,6 +148,9 @@ class ControlLaw:
         Its static choices.
     description : str
         One line with the paper's equation, for docs and CLI help.
+    formula : str
+        The currents as a LaTeX formula (for target pendulum 2), for the config reference
+        (docs/CONFIG.md); empty for none.
     """
 
     name: str
@@ -155,6 +158,7 @@ class ControlLaw:
     gains: tuple[Gain, ...] = ()
     options: tuple[Option, ...] = ()
     description: str = ""
+    formula: str = ""
 
     def gain(self, name: str) -> Gain | None:
         """The record's gain of that name, or None."""
@@ -375,7 +379,9 @@ def _feedback_decay(t, E, P, Q, gains, params):
 I0 = Gain("i0", "A", "feedback current amplitude i0, eqs. (22)/(24)", 0.35, ge=0.0)
 ETA = Gain("eta", "s2 rad-2", "energy decay factor eta of the feedback, eq. (24)", 0.2, ge=0.0)
 
-register_law(ControlLaw("none", _none, description="no current: i1 = i2 = 0"))
+register_law(
+    ControlLaw("none", _none, description="no current: i1 = i2 = 0", formula=r"i_1 = i_2 = 0")
+)
 register_law(
     ControlLaw(
         "open_loop",
@@ -394,14 +400,27 @@ register_law(
             ),
         ),
         description="(19): i1 = A + B sin^2(pi t / tk), i2 = -i1 or 0",
+        formula=r"c(t) = A + B \sin^2\!\left(\frac{\pi t}{t_k}\right), \qquad "
+        r"i_1 = c(t), \quad i_2 = \begin{cases} -c(t) & \text{coils = opposite} \\ "
+        r"0 & \text{coils = first} \end{cases}",
     )
 )
-register_law(ControlLaw("feedback", _feedback, (I0,), description="(22): i1 = -i0 Q, i2 = i0 Q"))
+register_law(
+    ControlLaw(
+        "feedback",
+        _feedback,
+        (I0,),
+        description="(22): i1 = -i0 Q, i2 = i0 Q",
+        formula=r"i_1 = -i_0\, Q, \qquad i_2 = +i_0\, Q, \qquad Q = \cos\Delta \quad (23)",
+    )
+)
 register_law(
     ControlLaw(
         "feedback_decay",
         _feedback_decay,
         (I0, ETA),
         description="(24): (22) times (1 - exp(-eta E))",
+        formula=r"i_1 = -i_0 \left(1 - e^{-\eta E}\right) Q, \qquad "
+        r"i_2 = +i_0 \left(1 - e^{-\eta E}\right) Q",
     )
 )

@@ -28,7 +28,8 @@ def positive(lo=1e-6, hi=1e3):
 def values(lo, hi, max_size=4):
     """A grid entry: a number, a list of distinct numbers, or a range table."""
     number = st.floats(lo, hi, allow_nan=False, allow_infinity=False)
-    listed = st.lists(number, min_size=1, max_size=max_size, unique=True)
+    # a list is written in order (an unordered list is refused, tests/test_reference.py)
+    listed = st.lists(number, min_size=1, max_size=max_size, unique=True).map(sorted)
     spacing = st.sampled_from(["linear", "log"]) if lo > 0 else st.just("linear")
     ranged = st.builds(
         lambda a, b, n, s, e: {"start": a, "stop": b, "num": n, "spacing": s, "endpoint": e},

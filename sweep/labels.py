@@ -1,0 +1,152 @@
+"""Labels of figures and reports, in one place: units typeset from their UDUNITS strings,
+values with their units, angles in multiples of pi, and the "fixed values" line of a title.
+
+Every figure of ``sweep.plots`` (and any new figure kind) takes its axis labels, titles and
+angle ticks from here, so a unit is written the same way everywhere. Nothing here imports
+matplotlib at import time (the CLI's command modules import this module's users lazily).
+"""
+
+from __future__ import annotations
+
+import math
+import re
+from collections.abc import Mapping
+from fractions import Fraction
+from typing import Any
+
+_TOKEN = re.compile(r"^([A-Za-z]+)(-?\d+)?$")
+_SUPERSCRIPT = str.maketrans("-0123456789", "⁻⁰¹²³⁴⁵⁶⁷⁸⁹")
+
+
+def _tokens(units: str) -> list[tuple[str, str]] | None:
+    out = []
+    for tok in units.split():
+        m = _TOKEN.match(tok)
+        if m is None:
+            return None
+        out.append((m[1], m[2] or ""))
+    return out
+
+
+def units_tex(units: str) -> str:
+    """units_tex("rad2 s-2") -> "rad$^2$ s$^{-2}$": UDUNITS powers as matplotlib mathtext
+    superscripts; "" for the dimensionless "1" (and for ""); a string that is not a product
+    of powers is returned as it is."""
+    units = (units or "").strip()
+    if units in ("", "1"):
+        return ""
+    toks = _tokens(units)
+    if toks is None:
+        return units
+    return " ".join(f"{u}$^{{{p}}}$" if len(p) > 1 else (f"{u}$^{p}$" if p else u) for u, p in toks)
+
+
+def units_text(units: str) -> str:
+    """units_text("rad2 s-2") -> "rad² s⁻²": the same with Unicode superscripts (for
+    Markdown and the console); "" for "1"."""
+    units = (units or "").strip()
+    if units in ("", "1"):
+        return ""
+    toks = _tokens(units)
+    if toks is None:
+        return units
+    return " ".join(u + p.translate(_SUPERSCRIPT) for u, p in toks)
+
+
+def pi_fraction(value: float, max_denominator: int = 12) -> Fraction | None:
+    """pi_fraction(value) -> value / pi as a fraction with a denominator <= 12 when value is
+    such a multiple of pi (to 1e-9), else None (3.1406 rad is not pi)."""
+    if not math.isfinite(value):
+        return None
+    f = Fraction(value / math.pi).limit_denominator(max_denominator)
+    return f if abs(float(f) * math.pi - value) <= 1e-9 * max(1.0, abs(value)) else None
+
+
+def pi_text(f: Fraction, tex: bool = True) -> str:
+    """pi_text(Fraction(3, 2)) -> "$3\\pi/2$" (tex) or "3π/2": a multiple of pi."""
+    pi = r"\pi" if tex else "π"
+    if f == 0:
+        return "0"
+    sign = "-" if f < 0 else ""
+    n, d = abs(f.numerator), f.denominator
+    body = (pi if n == 1 else f"{n}{pi}") + (f"/{d}" if d != 1 else "")
+    return f"${sign}{body}$" if tex else f"{sign}{body}"
+
+
+def number_text(value: float, digits: int = 4) -> str:
+    """number_text(0.350000001) -> "0.35": ``digits`` significant digits, no trailing zeros."""
+    if not math.isfinite(value):
+        return str(value)
+    return f"{value:.{digits}g}"
+
+
+def value_text(value: float, units: str = "", tex: bool = True, digits: int = 4) -> str:
+    """value_text(0.35, "A") -> "0.35 A"; an angle (units "rad") that is a simple multiple
+    of pi is written so ("$\\pi/2$"); units typeset (``units_tex`` or ``units_text``)."""
+    value = float(value)
+    if units == "rad":
+        f = pi_fraction(value)
+        if f is not None:
+            return pi_text(f, tex)
+        digits = max(digits, 5)  # pi - 0.001 must not read as pi (3.141)
+    u = units_tex(units) if tex else units_text(units)
+    return f"{number_text(value, digits)} {u}".strip()
+
+
+def fixed_text(
+    values: Mapping[str, float], attrs: Mapping[str, tuple[str, str]], tex: bool = True
+) -> str:
+    """fixed_text({"i0": 0.35, "P0": 0.0}, attrs) -> "i0 = 0.35 A, P0 = 0": each name with
+    its value and typeset units; ``attrs``: {name: (units, long_name)} (sweep.config.dim_attrs()
+    or a store's coordinate attributes)."""
+    return ", ".join(
+        f"{k} = {value_text(v, attrs.get(k, ('', ''))[0], tex)}" for k, v in values.items()
+    )
+
+
+def coord_attrs(ds: Any) -> dict[str, tuple[str, str]]:
+    """coord_attrs(ds) -> {dim: (units, long_name)} of an xarray Dataset's coordinates."""
+    return {
+        str(d): (str(ds[d].attrs.get("units", "")), str(ds[d].attrs.get("long_name", d)))
+        for d in ds.coords
+    }
+
+
+def axis_label(name: str, long_name: str = "", units: str = "", width: int = 60) -> str:
+    """axis_label("E0", "initial excitation ...", "rad2 s-2") -> "E0: initial excitation
+    ... [rad$^2$ s$^{-2}$]", wrapped at ``width`` characters (units kept whole)."""
+    import textwrap
+
+    label = f"{name}: {long_name}" if long_name and long_name != name else name
+    u = units_tex(units)
+    lines = textwrap.wrap(label, width)
+    if u:
+        if len(lines[-1]) + len(units) + 3 > width:
+            lines.append(f"[{u}]")
+        else:
+            lines[-1] += f" [{u}]"
+    return "\n".join(lines)
+
+
+def is_angle(units: str) -> bool:
+    """An axis in rad (ticks in multiples of pi)."""
+    return (units or "").strip() == "rad"
+
+
+def set_pi_ticks(axis: Any, lo: float, hi: float) -> None:
+    """set_pi_ticks(ax.xaxis, lo, hi) -> None: major ticks at multiples of pi/8, pi/4, pi/2,
+    pi, 2 pi, ... (the finest with at most 5 steps over [lo, hi]), labelled 0, pi/2, pi,
+    3pi/2, ..."""
+    from matplotlib.ticker import FuncFormatter, MultipleLocator
+
+    span = abs(hi - lo)
+    base = math.pi / 8
+    while span / base > 5:
+        base *= 2
+    axis.set_major_locator(MultipleLocator(base))
+
+    def fmt(x: float, _pos: int) -> str:
+        f = pi_fraction(x, 16)
+        return pi_text(f) if f is not None else number_text(x)
+
+    axis.set_major_formatter(FuncFormatter(fmt))

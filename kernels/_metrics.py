@@ -99,9 +99,11 @@ class Metric:
     flags : tuple of (int, str)
         For flag variables: (value, meaning) pairs -> CF flag_values / flag_meanings.
     declare_fill : bool
-        The store declares ``fill_value`` as the variable's _FillValue, so that xarray reads
-        it as missing (NaN). False where the fill value is not a possible result yet (uint8
-        flags whose not-computed points are told by ``done``).
+        The store declares ``fill_value`` as the variable's _FillValue (and as the zarr fill
+        value), so that xarray reads it, and every point not computed yet, as missing (NaN);
+        ``done`` tells the two apart. Every built-in metric declares it (a not-computed point
+        must never read as success = 0 or status = ok); False keeps a fill value that is also
+        a possible result out of the decoding.
     init, update : callable, optional
         Carried metrics: ``init(step) -> (B,) array`` and ``update(value, step) -> array``
         (pure JAX, elementwise per trajectory: never look at other lanes).
@@ -312,7 +314,6 @@ for _metric in (
         "1",
         "energy localized on the target (reached and held)",
         flags=_BOOL,
-        declare_fill=False,
         finish=_success,
     ),
     Metric(
@@ -385,7 +386,6 @@ for _metric in (
         "1",
         "trajectory status",
         flags=tuple((int(s), m) for s, m in STATUS_MEANINGS.items()),
-        declare_fill=False,
         finish=_status,
     ),
 ):

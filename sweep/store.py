@@ -196,9 +196,10 @@ def write_template(
     template (metadata and coordinates, no chunk of data) into ``folder``.
 
     A metric record with ``declare_fill`` gets its fill value as _FillValue and as the zarr
-    fill value (xarray then reads it, and every chunk not written yet, as missing); the other
-    integer variables declare none (0 is a value there: false, ok, not computed; ``done``
-    tells which points are computed).
+    fill value (xarray then reads it, and every chunk not written yet, as missing: every
+    built-in metric does, so a half-done store never reads as success = 0 where nothing was
+    computed). ``done`` declares none: its 0 (not computed) is a value, the mask that tells
+    computed points from missing values.
     """
     metrics = tuple(K.METRICS.values()) if metrics is None else metrics
     ds = template(cfg, grid, name, metrics, command)

@@ -142,8 +142,14 @@ def test_round_trip_schema_and_values(reference, cfg):
         assert (ds[d].attrs["units"], ds[d].attrs["long_name"]) == dim_attrs()[d]
     assert ds.status.attrs["flag_values"] == [int(s) for s in K.STATUS_MEANINGS]
     assert ds.status.attrs["flag_meanings"].split() == list(K.STATUS_MEANINGS.values())
-    for v in ("success", "done", "status"):
-        assert ds[v].dtype == np.uint8, v
+    raw = xr.open_zarr(reference, mask_and_scale=False)
+    for v in ("success", "held", "done", "status"):
+        assert raw[v].dtype == np.uint8, v
+    # the flags declare a _FillValue (what a point not computed yet holds): xarray decodes
+    # them to float with NaN there; done declares none and stays uint8
+    for v in ("success", "held", "status"):
+        assert raw[v].attrs["_FillValue"] == 255 and ds[v].dtype.kind == "f", v
+    assert ds.done.dtype == np.uint8 and "_FillValue" not in raw.done.attrs
     # held: 0/1 where the target share was reached, missing (NaN) where it never was
     held, reached = ds.held.values, np.isfinite(ds.t_reach.values)
     assert np.isnan(held[~reached]).all() and set(np.unique(held[reached])) <= {0.0, 1.0}
@@ -297,6 +303,7 @@ def test_sigkill_then_resume_is_identical_and_computes_only_the_rest(work, cfg, 
 
     n_before = _chunks_done(store, grid)
     assert 2 <= n_before < N_CHUNKS, f"{n_before} chunks done at the kill"
+    _check_missing_values(store, reference)
     text = status_text(store)
     assert f"{n_before} / {N_CHUNKS} done" in text
 
@@ -319,6 +326,30 @@ def test_sigkill_then_resume_is_identical_and_computes_only_the_rest(work, cfg, 
     r = sweep_cli("run", "small.toml", "-o", store.name, cwd=work)
     assert r.returncode == 0 and "nothing to do" in r.stdout
     assert snapshot(store) == before
+
+
+def _check_missing_values(partial: Path, reference: Path) -> None:
+    """Issue 8 item 4: in a half-done store what xarray reads is honest. Points not computed
+    read as missing (NaN) in every metric, success and status included, so a mean over the
+    store is the mean over computed points; ``done`` stays 0/1. A chunk killed between its
+    data and its done block may hold its (correct) values with done = 0."""
+    ds, ref = xr.open_zarr(partial), xr.open_zarr(reference)
+    done = ds.done.values == 1
+    assert ds.done.dtype == np.uint8 and done.any() and not done.all()
+    for name in K.METRICS:
+        v, want = ds[name].values, ref[name].values
+        np.testing.assert_array_equal(v[done], want[done], err_msg=name)
+        lost = ~done & ~np.isnan(v)  # written by the killed chunk before its done block
+        np.testing.assert_array_equal(v[lost], want[lost], err_msg=name)
+    missing = ds.success.isnull().values
+    assert missing.any() and not missing[done].any()
+    assert (ds.success.isnull() == ds.status.isnull()).all()
+    # the mean is over computed points only: with not-computed points read as 0 it would be
+    # smaller by the share of missing points
+    assert float(ds.success.mean()) == pytest.approx(ref.success.values[~missing].mean())
+    assert float(ds.success.where(ds.done == 1).mean()) == pytest.approx(
+        ref.success.values[done].mean()
+    )
 
 
 def _wait_group_gone(pgid: int, timeout: float = 30) -> None:

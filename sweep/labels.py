@@ -150,3 +150,28 @@ def set_pi_ticks(axis: Any, lo: float, hi: float) -> None:
         return pi_text(f) if f is not None else number_text(x)
 
     axis.set_major_formatter(FuncFormatter(fmt))
+
+
+#: units of the angle form of an initial state (simulate.phi1, v1, phi2, v2)
+STATE_UNITS = {"phi1": "rad", "v1": "rad s-1", "phi2": "rad", "v2": "rad s-1"}
+
+
+def point_texts(attrs: Mapping[str, Any], tex: bool = True) -> tuple[str, str]:
+    """point_texts(attrs) -> (initial state, gains) of a trajectory dataset as text:
+    "E0 = 30 rad$^2$ s$^{-2}$, P0 = 0.02, Delta0 = $\\pi/2$" and "i0 = 0.2 A, eta = 0.5
+    s$^2$ rad$^{-2}$" (rig values given in [model.params] follow the gains); read from the
+    ``initial_*``, ``gain_*`` and ``rig_*`` attributes ``sweep.simulate.simulate`` writes."""
+    from .config import dim_attrs
+
+    units = {k: u for k, (u, _) in dim_attrs().items()} | STATE_UNITS
+
+    def part(prefix: str) -> list[str]:
+        return [
+            f"{k[len(prefix) :]} = {value_text(float(v), units.get(k[len(prefix) :], ''), tex)}"
+            for k, v in attrs.items()
+            if k.startswith(prefix)
+        ]
+
+    state = ", ".join(part("initial_"))
+    gains = ", ".join(part("gain_") + part("rig_")) or "no gains"
+    return state, gains

@@ -23,6 +23,7 @@ from matplotlib.figure import Figure
 from matplotlib.patches import Patch
 
 from .config import ConfigError
+from .labels import point_texts
 
 
 def _is_boolean(attrs) -> bool:
@@ -371,5 +372,8 @@ def time_history_figure(ds: xr.Dataset) -> Figure:
         else:
             why = "energy floor"
         mark += f", stopped at t_stop = {t_stop:.3g} s (grey): {why}"
-    fig.suptitle(f"{ds.attrs.get('title', 'trajectory')}\n{verdict}: {mark}", fontsize="medium")
+    head = str(ds.attrs.get("title", "trajectory")).split("; ", 1)[0]
+    state, gains = point_texts(ds.attrs)
+    point = f"\n{state}; {gains}" if state else ""
+    fig.suptitle(f"{head}{point}\n{verdict}: {mark}", fontsize="medium")
     return fig

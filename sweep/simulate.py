@@ -148,21 +148,31 @@ def simulate_metrics(cfg: Config) -> dict[str, np.ndarray]:
     return {k: v[0] for k, v in _metrics(cfg, *_setup(cfg)).items()}
 
 
-def simulate(cfg: Config, name: str = "simulate") -> xr.Dataset:
-    """simulate(cfg, name="simulate") -> the [simulate] trajectory and its metrics.
+def simulate(
+    cfg: Config, name: str = "simulate", invocation: str = "", extra_attrs: dict | None = None
+) -> xr.Dataset:
+    """simulate(cfg, name="simulate", invocation="", extra_attrs=None) -> the [simulate]
+    trajectory and its metrics.
 
     Parameters
     ----------
     cfg : Config
     name : str
         E.g. the config stem, for the title.
+    invocation : str
+        The command line, for the provenance attributes (default `sweep simulate NAME`).
+    extra_attrs : dict, optional
+        More global attributes (e.g. the store and index of a sweep point).
 
     Returns
     -------
     xarray.Dataset
         Dimension ``t`` (s, every save_dt); phi1, v1, phi2, v2, E, P, Q, Delta, i1, i2 (see
         the module docstring); every metric record as a 0-d variable with its CF attributes
-        (float64 NaN where a declared fill value, as the store reads).
+        (float64 NaN where a declared fill value, as the store reads). The title states
+        the initial state and the gains; they are also attributes (``initial_E0``, ...,
+        ``gain_i0``, ..., ``rig_ke`` for a [model.params] value), with the provenance of
+        ``sweep.provenance.attributes``.
 
     Raises
     ------
@@ -200,16 +210,26 @@ def simulate(cfg: Config, name: str = "simulate") -> xr.Dataset:
         value = m.decoded(np.asarray(metrics[m.name][0]).astype(m.dtype))
         data_vars[m.name] = xr.Variable((), value, attrs)
 
+    from .labels import point_texts
+    from .provenance import attributes
+
     c = cfg.control
     options = c.options_for(prob.controller.law)
     law = c.law + "".join(f" ({k} {v})" for k, v in options.items())
+    s = cfg.simulate
+    state_keys = ("phi1", "v1", "phi2", "v2") if s.uses_angles else ("E0", "P0", "Delta0")
+    point: dict[str, float] = {f"initial_{k}": float(getattr(s, k)) for k in state_keys}
+    point |= {f"gain_{k}": float(v) for k, v in c.gains_for(prob.controller.law).items()}
+    rig = {k: v for k, v in cfg.model.params.model_dump().items() if v is not None}
+    point |= {f"rig_{k}": float(v) for k, v in rig.items()}
+    state, gain_text = point_texts(point, tex=False)
+    head = f"{name}: {prob.model.name} model, law {law}, target pendulum {c.target}"
     attrs = {
-        "title": f"{name}: {prob.model.name} model, law {law}, target pendulum {c.target}",
+        "title": f"{head}; {state}; {gain_text}",
         "Conventions": CONVENTIONS,
         "source": f"magpend-sweep {software_version()} (sweep simulate)",
         "config": cfg.to_toml(),
         "config_sha256": cfg.fingerprint(),
-        "software_version": software_version(),
         "model": prob.model.name,
         "control_law": c.law,
         "magnets": cfg.model.magnets,
@@ -220,6 +240,9 @@ def simulate(cfg: Config, name: str = "simulate") -> xr.Dataset:
         "s_reach": cfg.success.s_reach,
         "s_hold": cfg.success.s_hold,
         "e_floor": cfg.success.e_floor,
+        **point,
+        **attributes(invocation or f"sweep simulate {name}"),
+        **(extra_attrs or {}),
     }
     coords = {"t": xr.Variable(("t",), t, {"units": "s", "long_name": "time"})}
     return xr.Dataset(data_vars, coords=coords, attrs=attrs)

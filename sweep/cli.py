@@ -57,6 +57,7 @@ def main(argv: list[str] | None = None) -> int:
     from .interrupts import exit_code, signals_as_interrupts
 
     args = build_parser().parse_args(argv)
+    args.argv = list(sys.argv[1:] if argv is None else argv)  # for the outputs' provenance
     kernels.configure_jax()  # the entry point's process setup; imports no JAX
     try:
         with signals_as_interrupts():  # SIGTERM, SIGHUP: as Ctrl-C

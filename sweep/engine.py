@@ -195,10 +195,24 @@ def check_store_path(info, overwrite: bool, fingerprint: str, cfg: Config | None
             )
 
 
+def layout_workers(cfg: Config, workers: int, local: bool, client=None) -> int:
+    """The number of workers a new store's chunks are laid out for (``Grid.from_config``
+    splits a grid into at least that many chunks): the local cluster's ``workers``; a batch
+    [cluster]'s cores x jobs; the workers of ``client``; else ``workers`` (--workers or
+    run.workers: with --scheduler, give the cluster's number of workers)."""
+    if client is not None:
+        return max(1, len(client.nthreads()))
+    if not local and cfg.cluster.kind in ("slurm", "pbs"):
+        return cfg.cluster.cores * cfg.cluster.jobs
+    return workers
+
+
 def store_layout(info, cfg: Config, grid: Grid) -> tuple[Config, Grid, str]:
     """The store's own layout when it holds this sweep in other chunks (a config that differs
-    only in run.chunk_points, or a store of a version that chunked differently): returns the
-    config with the store's chunk_points, the store's grid and a note; else (cfg, grid, "")."""
+    only in run.chunk_points, a store laid out for another number of workers, or a store of a
+    version that chunked differently): returns the config with the store's chunk_points, the
+    store's grid and a note (none when only the number of workers differs: the layout follows
+    the workers by design); else (cfg, grid, "")."""
     if info.kind != "sweep" or (info.chunks == grid.chunks and info.shape == grid.shape):
         return cfg, grid, ""
     try:
@@ -219,6 +233,8 @@ def store_layout(info, cfg: Config, grid: Grid) -> tuple[Config, Grid, str]:
         store_grid = Grid(grid.coords, info.chunks)
     except ValueError:
         return cfg, grid, ""
+    if stored.run.chunk_points == cfg.run.chunk_points:
+        return adopted, store_grid, ""  # laid out for another number of workers
     note = (
         f"the store is laid out in chunks {info.chunks} (run.chunk_points = "
         f"{stored.run.chunk_points}), this config asks for run.chunk_points = "
@@ -407,6 +423,7 @@ def run_sweep(
     client=None,
     yes: bool = True,
     command: str = "",
+    invocation: str = "",
 ) -> RunReport:
     """run_sweep(cfg, store, *, workers, scheduler, overwrite, quiet) -> RunReport.
 
@@ -423,7 +440,9 @@ def run_sweep(
     workers : int, optional
         Worker processes of the LocalCluster started when neither ``scheduler``, a batch
         ``[cluster]`` nor ``client`` is given (default run.workers; each pinned to a core of
-        its own when there are enough).
+        its own when there are enough). A new store is split into at least as many chunks
+        as there are workers (``layout_workers``), so a small grid keeps every one busy; a
+        store of this sweep keeps its own layout.
     scheduler : str, optional
         Address of a running Dask scheduler (default cluster.address of kind "scheduler").
     overwrite : bool
@@ -438,6 +457,9 @@ def run_sweep(
         Run a sweep beyond limits.confirm_points / confirm_core_hours (the CLI's --yes).
     command : str
         The `sweep run` command that resumes the store (recorded as ``run_command``).
+    invocation : str
+        The full command line of this run (`sweep run CONFIG --set ... -o ...`), recorded in a
+        new store's ``history`` and ``command_line`` (default `sweep run NAME`).
 
     Returns
     -------
@@ -469,7 +491,7 @@ def run_sweep(
     check_workers(workers, local)
     check_grid_given(cfg)
     check_store_location(store)
-    grid = Grid.from_config(cfg)
+    grid = Grid.from_config(cfg, layout_workers(cfg, workers, local, client))
     info = inspect_store(store)
     note = ""
     if not overwrite:
@@ -498,7 +520,9 @@ def run_sweep(
             # in a background thread once raced the client's dask import)
             store.parent.mkdir(parents=True, exist_ok=True)
             try:
-                lock = create_new_store(store, cfg, grid, name, epoch, records.metrics, command)
+                lock = create_new_store(
+                    store, cfg, grid, name, epoch, records.metrics, command, invocation
+                )
                 created = True
                 stack.callback(lock.release)
             except FileExistsError:  # another run made it a moment ago: the lock decides
@@ -519,7 +543,7 @@ def run_sweep(
             if fresh:
                 replace = temp_sibling(store)
                 stack.callback(shutil.rmtree, replace, True)
-                write_template(replace, cfg, grid, name, records.metrics, command)
+                write_template(replace, cfg, grid, name, records.metrics, command, invocation)
             else:
                 todo, epoch = _plan_resume(store, grid, report, lock.read_only, names)
         report.chunks_before = grid.n_chunks - len(todo)

@@ -11,6 +11,15 @@ respect the budget, made as even as possible (9 values with room for 7 give bloc
 4, not 7 and 2), so the padded edge chunks waste little work; the leading dimensions get 1.
 Every chunk is integrated as a batch of ``capacity`` points (the product of the chunk shape),
 edge chunks padded, so each worker compiles the kernel for one batch shape.
+
+Workers: a grid that would make fewer chunks than there are workers (a grid smaller than
+``chunk_points`` made one chunk and left a worker idle) is split with a budget of
+ceil(points / workers) per chunk instead (floor(points / workers) where the shape needs it),
+by the same rule, so there are at least as many chunks as workers and each is still one
+aligned zarr chunk block. The layout of a new store
+therefore depends on the shape, ``chunk_points`` and the number of workers; a store keeps the
+layout it was created with (a resumed run adopts it, ``Grid.with_chunks``), since the values
+never depend on the layout.
 """
 
 from __future__ import annotations
@@ -22,8 +31,8 @@ from dataclasses import dataclass
 import numpy as np
 
 
-def chunk_shape_for(shape: tuple[int, ...], chunk_points: int) -> tuple[int, ...]:
-    """chunk_shape_for(shape, chunk_points) -> per-dimension chunk sizes.
+def chunk_shape_for(shape: tuple[int, ...], chunk_points: int, workers: int = 1) -> tuple[int, ...]:
+    """chunk_shape_for(shape, chunk_points, workers=1) -> per-dimension chunk sizes.
 
     Parameters
     ----------
@@ -31,22 +40,47 @@ def chunk_shape_for(shape: tuple[int, ...], chunk_points: int) -> tuple[int, ...
         The grid's shape (every size >= 1).
     chunk_points : int
         Points per chunk at most (>= 1).
+    workers : int
+        Workers that should all get a chunk (>= 1): when ``chunk_points`` would make fewer
+        chunks than that, the budget becomes ceil(points / workers), or floor(points /
+        workers) where ceil still makes too few.
 
     Returns
     -------
     tuple of int
         Their product is <= chunk_points (and >= 1); trailing dimensions are filled first and
-        the first dimension that does not fit whole is split into even blocks.
+        the first dimension that does not fit whole is split into even blocks; at least
+        min(workers, points) chunks.
 
     Raises
     ------
     ValueError
-        chunk_points < 1 or an empty dimension.
+        chunk_points < 1, workers < 1 or an empty dimension.
     """
     if chunk_points < 1:
         raise ValueError(f"chunk_points = {chunk_points!r}: must be >= 1")
+    if workers < 1:
+        raise ValueError(f"workers = {workers!r}: must be >= 1")
     if any(n < 1 for n in shape):
         raise ValueError(f"grid shape {shape}: every dimension needs at least one value")
+    sizes = _fill(shape, chunk_points)
+    if _count(shape, sizes) < workers:
+        # ceil(points / workers) per chunk splits evenly where the shape allows (7 points on 2
+        # workers: 4 + 3); floor(points / workers) always makes >= points / budget >= workers
+        # chunks. Both are below chunk_points here (it made fewer chunks than workers).
+        size = math.prod(shape)
+        sizes = _fill(shape, -(-size // workers))
+        if _count(shape, sizes) < workers:
+            sizes = _fill(shape, max(1, size // workers))
+    return sizes
+
+
+def _count(shape: tuple[int, ...], sizes: tuple[int, ...]) -> int:
+    return math.prod(math.ceil(n / c) for n, c in zip(shape, sizes, strict=True))
+
+
+def _fill(shape: tuple[int, ...], chunk_points: int) -> tuple[int, ...]:
+    """The layout rule: trailing dimensions whole, the first that does not fit split evenly."""
     sizes = [1] * len(shape)
     room = chunk_points
     for d in reversed(range(len(shape))):
@@ -90,16 +124,30 @@ class Grid:
                 raise ValueError(f"chunk size {c} of dimension {d} must be in 1..{n}")
 
     @classmethod
-    def from_coords(cls, coords: Mapping[str, np.ndarray], chunk_points: int) -> Grid:
-        """Grid.from_coords(coords, chunk_points) -> Grid with chunk_shape_for(...) chunks."""
+    def from_coords(
+        cls, coords: Mapping[str, np.ndarray], chunk_points: int, workers: int = 1
+    ) -> Grid:
+        """Grid.from_coords(coords, chunk_points, workers=1) -> Grid with
+        chunk_shape_for(shape, chunk_points, workers) chunks."""
         coords = {k: np.asarray(v, np.float64).reshape(-1) for k, v in coords.items()}
         shape = tuple(len(v) for v in coords.values())
-        return cls(coords, chunk_shape_for(shape, chunk_points))
+        return cls(coords, chunk_shape_for(shape, chunk_points, workers))
 
     @classmethod
-    def from_config(cls, cfg) -> Grid:
-        """Grid.from_config(cfg) -> the grid of cfg.grid_coords() split by run.chunk_points."""
-        return cls.from_coords(cfg.grid_coords(), cfg.run.chunk_points)
+    def from_config(cls, cfg, workers: int = 1) -> Grid:
+        """Grid.from_config(cfg, workers=1) -> the grid of cfg.grid_coords() split by
+        run.chunk_points, into at least ``workers`` chunks where the grid has the points."""
+        return cls.from_coords(cfg.grid_coords(), cfg.run.chunk_points, workers)
+
+    def with_chunks(self, chunks: tuple[int, ...]) -> Grid:
+        """with_chunks(chunks) -> this grid with another chunk layout (a store's own).
+
+        Raises
+        ------
+        ValueError
+            A chunk size out of range or of the wrong count.
+        """
+        return Grid(self.coords, tuple(int(c) for c in chunks))
 
     # -- shape ----------------------------------------------------------------------------
     @property

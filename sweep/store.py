@@ -21,7 +21,6 @@ a time, released by the kernel when its process ends in any way (a SIGKILL inclu
 
 from __future__ import annotations
 
-import datetime as _dt
 import errno
 import fcntl
 import json
@@ -110,22 +109,31 @@ def _quiet_zarr():
 
 
 def global_attrs(
-    cfg: Config, name: str = "", metrics: tuple[K.Metric, ...] | None = None, command: str = ""
+    cfg: Config,
+    name: str = "",
+    metrics: tuple[K.Metric, ...] | None = None,
+    command: str = "",
+    invocation: str = "",
 ) -> dict[str, Any]:
-    """global_attrs(cfg, name="", metrics=None, command="") -> the store's global attributes:
-    those of SPEC section 6, CF title/source/history/Conventions, and ``metrics`` (the metric
-    variables in record order). ``name`` (the config file's) goes into the history;
-    ``command`` (the `sweep run` command that resumes the store, without -o) into
-    ``run_command``."""
+    """global_attrs(cfg, name="", metrics=None, command="", invocation="") -> the store's
+    global attributes: those of SPEC section 6, CF title/source/history/Conventions,
+    ``metrics`` (the metric variables in record order) and the provenance
+    (``sweep.provenance``: the command line, JAX and jaxlib versions, the git commit of a
+    checkout). ``invocation``: the full command line (`sweep run CONFIG --set ... -o ...`),
+    recorded in ``history`` and ``command_line`` (default `sweep run NAME`, ``name`` the
+    config file's); ``command`` (the `sweep run` command that resumes the store, without
+    -o) goes into ``run_command``."""
+    from .provenance import attributes
+
     metrics = tuple(K.METRICS.values()) if metrics is None else metrics
     model = cfg.model.kind
     form = "full (6)-(7)" if model == "full" else f"averaged ({cfg.model.form})"
-    now = _dt.datetime.now(_dt.UTC).replace(microsecond=0).isoformat()
     version = software_version()
+    prov = attributes(invocation or f"sweep run {name}".strip())
     return {
         "title": f"Basin map of magnetic energy localization ({cfg.control.law}, {model} model)",
         "source": f"magpend-sweep {version}: JAX fixed-step RK4 with streamed metrics",
-        "history": f"{now} created by `sweep run {name}`".replace("  ", " "),
+        "history": prov.pop("history"),
         "Conventions": CONVENTIONS,
         "config": cfg.to_toml(),
         "config_sha256": cfg.fingerprint(),
@@ -143,6 +151,7 @@ def global_attrs(
         "dims": list(cfg.grid_coords()),
         "metrics": [m.name for m in metrics],
         **({"run_command": command} if command else {}),
+        **prov,
     }
 
 
@@ -152,8 +161,10 @@ def template(
     name: str = "",
     metrics: tuple[K.Metric, ...] | None = None,
     command: str = "",
+    invocation: str = "",
 ):
-    """template(cfg, grid, name="", metrics=None, command="") -> lazy xarray.Dataset of the
+    """template(cfg, grid, name="", metrics=None, command="", invocation="") -> lazy
+    xarray.Dataset of the
     store.
 
     Coordinates with their CF attributes (``config.dim_attrs``), one variable per metric
@@ -181,7 +192,9 @@ def template(
         v: (grid.dims, da.full(grid.shape, fills[v], dtype=dt, chunks=grid.chunks), dict(at))
         for v, (dt, at) in variables(metrics).items()
     }
-    return xr.Dataset(data, coords=coords, attrs=global_attrs(cfg, name, metrics, command))
+    return xr.Dataset(
+        data, coords=coords, attrs=global_attrs(cfg, name, metrics, command, invocation)
+    )
 
 
 def write_template(
@@ -191,8 +204,10 @@ def write_template(
     name: str = "",
     metrics: tuple[K.Metric, ...] | None = None,
     command: str = "",
+    invocation: str = "",
 ) -> None:
-    """write_template(folder, cfg, grid, name="", metrics=None, command="") -> None: the
+    """write_template(folder, cfg, grid, name="", metrics=None, command="", invocation="")
+    -> None: the
     template (metadata and coordinates, no chunk of data) into ``folder``.
 
     A metric record with ``declare_fill`` gets its fill value as _FillValue and as the zarr
@@ -202,7 +217,7 @@ def write_template(
     computed points from missing values.
     """
     metrics = tuple(K.METRICS.values()) if metrics is None else metrics
-    ds = template(cfg, grid, name, metrics, command)
+    ds = template(cfg, grid, name, metrics, command, invocation)
     fill = {m.name: m.fill_value if m.declare_fill else None for m in metrics} | {DONE: None}
     encoding: dict[str, dict[str, Any]] = {}
     for v in variables(metrics):
@@ -255,6 +270,7 @@ def create_store(
     metrics: tuple[K.Metric, ...] | None = None,
     epoch: str | None = None,
     command: str = "",
+    invocation: str = "",
 ) -> None:
     """create_store(path, cfg, grid, name="", metrics=None) -> None: write the template
     atomically.
@@ -267,7 +283,7 @@ def create_store(
     path = Path(path)
     tmp = temp_sibling(path)
     try:
-        write_template(tmp, cfg, grid, name, metrics, command)
+        write_template(tmp, cfg, grid, name, metrics, command, invocation)
         if not (path / EPOCH_NAME).exists():
             write_epoch_file(path, epoch or uuid.uuid4().hex)
         install_template(tmp, path)
@@ -284,6 +300,7 @@ def create_new_store(
     epoch: str,
     metrics: tuple[K.Metric, ...] | None = None,
     command: str = "",
+    invocation: str = "",
 ) -> StoreLock:
     """create_new_store(path, cfg, grid, name, epoch, metrics=None) -> the store's lock, held:
     create the store at an absent ``path`` atomically.
@@ -303,7 +320,7 @@ def create_new_store(
     try:
         lock.acquire()  # first: a folder whose lock is held is never taken for a stale one
         write_epoch_file(tmp, epoch)
-        write_template(tmp, cfg, grid, name, metrics, command)
+        write_template(tmp, cfg, grid, name, metrics, command, invocation)
         fsync_tree(tmp)
         try:
             os.rename(tmp, path)

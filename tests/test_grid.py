@@ -101,3 +101,39 @@ def test_misaligned_region_is_refused_with_the_fix():
     with pytest.raises(ValueError, match=r"must be 8:10"):
         check_region((slice(8, 12),), (4,), (10,))
     check_region((slice(8, 10),), (4,), (10,))
+
+
+@settings(max_examples=300, deadline=None)
+@given(shape=shapes, chunk_points=st.integers(1, 5000), workers=st.integers(1, 16))
+def test_every_worker_gets_a_chunk_and_chunks_stay_aligned(shape, chunk_points, workers):
+    """Issue 8 item 8: a grid that chunk_points alone would cut into fewer chunks than there
+    are workers is split further (at most ceil(points / workers) per chunk), by the same rule, so
+    chunks still cover every point once and are whole zarr chunk blocks."""
+    size = math.prod(shape)
+    alone = Grid.from_coords(_grid(shape, chunk_points).coords, chunk_points)
+    g = Grid.from_coords(alone.coords, chunk_points, workers)
+    assume(g.n_chunks <= 3000)
+    assert g.n_chunks >= min(workers, size)
+    assert 1 <= g.capacity <= chunk_points
+    if alone.n_chunks >= workers:  # enough chunks already: the layout does not change
+        assert g.chunks == alone.chunks
+    else:
+        assert g.capacity <= -(-size // workers)
+    count = np.zeros(shape, np.int32)
+    for _, region in g.iter_regions():
+        check_region(region, g.chunks, shape)
+        count[region] += 1
+    assert np.all(count == 1)
+
+
+def test_a_small_grid_is_split_for_the_workers():
+    # 40 points, chunk_points 4096: one chunk alone; two workers get 20 points each
+    shape = (2, 1, 5, 2, 2)
+    assert chunk_shape_for(shape, 4096) == shape
+    assert chunk_shape_for(shape, 4096, workers=2) == (1, 1, 5, 2, 2)
+    assert chunk_shape_for(shape, 4096, workers=3) == (1, 1, 3, 2, 2)  # 4 chunks of <= 13
+    assert chunk_shape_for(shape, 4096, workers=64) == (1, 1, 1, 1, 1)  # one point each
+    assert chunk_shape_for((7,), 4096, workers=2) == (4,)  # 4 + 3 points
+    assert chunk_shape_for((5,), 4096, workers=4) == (1,)  # ceil (2) would make 3 chunks
+    with pytest.raises(ValueError, match="workers"):
+        chunk_shape_for(shape, 4096, workers=0)

@@ -3,7 +3,6 @@
 from __future__ import annotations
 
 import argparse
-import shlex
 from pathlib import Path
 
 from . import Command, register_command
@@ -24,13 +23,15 @@ def arguments(p: argparse.ArgumentParser) -> None:
 def handle(args: argparse.Namespace) -> int:
     from ..config import load_config
     from ..engine import default_store, report_run, run_sweep
+    from ..provenance import command_line
 
     cfg = load_config(args.config, args.overrides)
     store = Path(args.store) if args.store else default_store(args.config)
-    # recorded in the store: `sweep status` of a partial store prints it (with -o)
-    command = shlex.join(
-        ["sweep", "run", str(args.config), *(x for o in args.overrides for x in ("--set", o))]
-    )
+    # recorded in the store: `sweep status` of a partial store prints it (with -o); paths
+    # relative to the working directory where they lie inside it
+    sets = [x for o in args.overrides for x in ("--set", o)]
+    command = command_line(["run", str(args.config), *sets], (args.config,))
+    argv = getattr(args, "argv", ["run", str(args.config), *sets])
     report = run_sweep(
         cfg,
         store,
@@ -41,6 +42,7 @@ def handle(args: argparse.Namespace) -> int:
         name=Path(args.config).name,
         yes=args.yes,
         command=command,
+        invocation=command_line(argv, (args.config, args.store)),
     )
     return report_run(store, report)
 

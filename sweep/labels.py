@@ -28,7 +28,7 @@ def _tokens(units: str) -> list[tuple[str, str]] | None:
     return out
 
 
-def units_tex(units: str) -> str:
+def units_tex(units: str | None) -> str:
     """units_tex("rad2 s-2") -> "rad$^2$ s$^{-2}$": UDUNITS powers as matplotlib mathtext
     superscripts; "" for the dimensionless "1" (and for ""); a string that is not a product
     of powers is returned as it is."""
@@ -41,7 +41,7 @@ def units_tex(units: str) -> str:
     return " ".join(f"{u}$^{{{p}}}$" if len(p) > 1 else (f"{u}$^{p}$" if p else u) for u, p in toks)
 
 
-def units_text(units: str) -> str:
+def units_text(units: str | None) -> str:
     """units_text("rad2 s-2") -> "rad² s⁻²": the same with Unicode superscripts (for
     Markdown and the console); "" for "1"."""
     units = (units or "").strip()
@@ -80,7 +80,7 @@ def number_text(value: float, digits: int = 4) -> str:
     return f"{value:.{digits}g}"
 
 
-def value_text(value: float, units: str = "", tex: bool = True, digits: int = 4) -> str:
+def value_text(value: float, units: str | None = "", tex: bool = True, digits: int = 4) -> str:
     """value_text(0.35, "A") -> "0.35 A"; an angle (units "rad") that is a simple multiple
     of pi is written so ("$\\pi/2$"); units typeset (``units_tex`` or ``units_text``)."""
     value = float(value)
@@ -112,19 +112,28 @@ def coord_attrs(ds: Any) -> dict[str, tuple[str, str]]:
     }
 
 
-def axis_label(name: str, long_name: str = "", units: str = "", width: int = 60) -> str:
-    """axis_label("E0", "initial excitation ...", "rad2 s-2") -> "E0: initial excitation
-    ... [rad$^2$ s$^{-2}$]", wrapped at ``width`` characters (units kept whole)."""
+def with_units(text: str, units: str | None) -> str:
+    """with_units("E0", "rad2 s-2") -> "E0 [rad$^2$ s$^{-2}$]"; ``text`` for unitless."""
+    u = units_tex(units or "")
+    return f"{text} [{u}]" if u else text
+
+
+def axis_label(ds: Any, dim: str, width: int = 60) -> str:
+    """axis_label(ds, dim, width=60) -> "E0: initial excitation ... [rad$^2$ s$^{-2}$]": a
+    coordinate's (or variable's) name, long_name and typeset units, wrapped at ``width``
+    characters (the units kept whole)."""
     import textwrap
 
-    label = f"{name}: {long_name}" if long_name and long_name != name else name
-    u = units_tex(units)
+    attrs = ds[dim].attrs
+    long_name = str(attrs.get("long_name", dim))
+    label = f"{dim}: {long_name}" if long_name != dim else dim
+    units = units_tex(str(attrs.get("units", "")))
     lines = textwrap.wrap(label, width)
-    if u:
-        if len(lines[-1]) + len(units) + 3 > width:
-            lines.append(f"[{u}]")
+    if units:
+        if len(lines[-1]) + len(units_text(str(attrs.get("units", "")))) + 3 > width:
+            lines.append(f"[{units}]")
         else:
-            lines[-1] += f" [{u}]"
+            lines[-1] += f" [{units}]"
     return "\n".join(lines)
 
 
@@ -133,13 +142,13 @@ def is_angle(units: str) -> bool:
     return (units or "").strip() == "rad"
 
 
-def set_pi_ticks(axis: Any, lo: float, hi: float) -> None:
-    """set_pi_ticks(ax.xaxis, lo, hi) -> None: major ticks at multiples of pi/8, pi/4, pi/2,
-    pi, 2 pi, ... (the finest with at most 5 steps over [lo, hi]), labelled 0, pi/2, pi,
-    3pi/2, ..."""
+def pi_axis(axis: Any, lo: float | None = None, hi: float | None = None) -> None:
+    """pi_axis(ax.xaxis, lo=None, hi=None) -> None: an angle axis (rad) ticked at multiples
+    of pi, labelled 0, pi/2, pi, 3pi/2, ...; the step is the finest of pi/8, pi/4, pi/2, pi,
+    2 pi, ... with at most 5 steps over [lo, hi] (pi/2 when no range is given)."""
     from matplotlib.ticker import FuncFormatter, MultipleLocator
 
-    span = abs(hi - lo)
+    span = abs(hi - lo) if lo is not None and hi is not None else 2 * math.pi
     base = math.pi / 8
     while span / base > 5:
         base *= 2

@@ -5,6 +5,15 @@ reduces every other dimension of size > 1 by the mean over its done points, and 
 (or 1-D) field with a description of the reduction. ``basin_map_figure`` draws it;
 ``time_history_figure(ds)`` draws the output of ``sweep.simulate.simulate``. Figures are made
 with ``matplotlib.figure.Figure`` (no pyplot state), so they are safe in any process.
+
+A map never misleads about what it shows: an axis needs several values (a one-value axis is
+refused); the title names every dimension averaged over (with its number of values) and every
+fixed value with its units (selected, or the store's only value; the nearest value taken by
+--sel, and what was asked), the model, law and magnets; ``map_notes`` gives the same as console
+lines (a warning when control gains are averaged over: that mixes different controllers);
+a 0/1 map (success, held) not averaged over anything gets a yes/no legend, not a colour bar;
+angle axes are ticked in multiples of pi. Labels, units and values are written by
+``sweep.labels``, the one place for them.
 """
 
 from __future__ import annotations
@@ -13,7 +22,7 @@ import math
 import os
 import textwrap
 import warnings
-from dataclasses import dataclass
+from dataclasses import dataclass, field
 from pathlib import Path
 
 import numpy as np
@@ -23,7 +32,7 @@ from matplotlib.figure import Figure
 from matplotlib.patches import Patch
 
 from .config import ConfigError
-from .labels import point_texts
+from .labels import axis_label, is_angle, number_text, pi_axis, point_texts, units_tex, value_text
 
 
 def _is_boolean(attrs) -> bool:
@@ -52,6 +61,12 @@ class BasinMap:
     reduced: tuple[str, ...]
     selected: dict[str, float]
     n_missing: int
+    #: the --sel values asked for (``selected`` holds the nearest values taken)
+    asked: dict[str, float] = field(default_factory=dict)
+    #: every dimension held at one value: selected, or the store's only value
+    fixed: dict[str, float] = field(default_factory=dict)
+    #: the number of values of each dimension in ``reduced``
+    reduced_sizes: dict[str, int] = field(default_factory=dict)
 
 
 def open_store(store: str | os.PathLike) -> xr.Dataset:
@@ -151,7 +166,8 @@ def basin_map(
     Raises
     ------
     ConfigError
-        A bad argument, named (--x, --y, --sel, --var).
+        A bad argument, named (--x, --y, --sel, --var), an axis with one value, or a store
+        with no dimension of several values left to draw.
     """
     picks = parse_sel(sel or [], ds)
     if var not in ds.data_vars or var == "done":
@@ -165,8 +181,21 @@ def basin_map(
     if x is not None and x == y:
         raise ConfigError(f"--y {y!r}: the same dimension as --x; pick another")
     free = [d for d in ds.dims if d not in picks and ds.sizes[d] > 1]
+    for flag, dim in (("--x", x), ("--y", y)):
+        if dim is not None and ds.sizes[dim] < 2:
+            several = ", ".join(f"{d} ({ds.sizes[d]})" for d in free) or "none"
+            raise ConfigError(
+                f"{flag} {dim!r}: {dim} has one value in this store "
+                f"({number_text(float(ds[dim].values[0]))}), an axis needs several; "
+                f"allowed: {several}"
+            )
+    if not free:
+        raise ConfigError(
+            f"nothing to map: every dimension of the store has one value or is selected "
+            f"({_dims_text(ds)}); drop a --sel"
+        )
     if x is None:
-        x = "E0" if "E0" in free or not free else free[0]
+        x = "E0" if "E0" in free else free[0]
         if x == y:
             x = next((d for d in free if d != y), x)
     if y is None:
@@ -192,17 +221,94 @@ def basin_map(
     data.attrs = dict(ds[var].attrs)
     any_done = to_map(done, "max") == 1
     n_missing = int((done == 0).sum().compute())
-    return BasinMap(data, any_done, x, y, var, reduced, selected, n_missing)
+    single = {d: float(np.ravel(ds[d].values)[0]) for d in ds.dims if ds.sizes[d] == 1}
+    fixed = {d: selected.get(d, single.get(d)) for d in ds.dims if d in selected or d in single}
+    sizes = {d: int(ds.sizes[d]) for d in reduced}
+    return BasinMap(data, any_done, x, y, var, reduced, selected, n_missing, picks, fixed, sizes)
 
 
-def _axis_label(ds: xr.Dataset, dim: str) -> str:
-    attrs = ds[dim].attrs
-    name = attrs.get("long_name", dim)
-    units = attrs.get("units", "")
-    label = f"{dim}: {name}" if name != dim else dim
-    if units and units != "1":
-        label += f" [{units}]"
-    return "\n".join(textwrap.wrap(label, 60))
+def _gain_dims() -> set[str]:
+    """The dimensions that are control gains (a mean over them mixes different controllers)."""
+    import kernels as K
+
+    return set(K.gain_specs())
+
+
+def _what(m: BasinMap) -> str:
+    if not m.reduced:
+        return m.var
+    if _is_boolean(m.data.attrs):
+        return f"{m.var} fraction"
+    return f"worst {m.var}" if _is_code(m.data.attrs) else f"mean {m.var}"
+
+
+def _reduced_text(m: BasinMap) -> str:
+    return ", ".join(f"{d} ({m.reduced_sizes.get(d, '?')} values)" for d in m.reduced)
+
+
+def _fixed_text(ds: xr.Dataset, m: BasinMap, tex: bool = True) -> str:
+    parts = []
+    for d, v in m.fixed.items():
+        text = f"{d} = {value_text(v, ds[d].attrs.get('units'), tex)}"
+        asked = m.asked.get(d)
+        if asked is not None and not math.isclose(asked, v, rel_tol=1e-9, abs_tol=1e-12):
+            text += f" (nearest to {number_text(asked, 6)})"
+        parts.append(text)
+    return ", ".join(parts)
+
+
+def map_title(ds: xr.Dataset, m: BasinMap) -> str:
+    """map_title(ds, m) -> the title of a basin map: what it shows and what it averages over
+    (each dimension with its number of values), the fixed values with their units (the value
+    --sel took, and the value asked where the nearest was taken), the model, law and magnets,
+    and the points not done yet."""
+    lines = [_what(m) + (f" over {_reduced_text(m)}" if m.reduced else "")]
+    fixed = _fixed_text(ds, m)
+    if fixed:
+        lines.append(f"at {fixed}")
+    a = ds.attrs
+    run = [
+        f"{a['model']} model" if a.get("model") else "",
+        f"law {a['control_law']}" if a.get("control_law") else "",
+        f"{a['magnets']} magnets" if a.get("magnets") else "",
+    ]
+    if any(run):
+        lines.append(", ".join(r for r in run if r))
+    if m.n_missing:
+        lines.append(f"({m.n_missing} points not done yet)")
+    return "\n".join(lines)
+
+
+def map_notes(ds: xr.Dataset, m: BasinMap) -> list[str]:
+    """map_notes(ds, m) -> console lines of what the map does not show: a "note:" for each
+    --sel that took a nearest value, a "warning:" when it averages over dimensions (gains
+    named: a mean over gains mixes different controllers)."""
+    out = []
+    for d, asked in m.asked.items():
+        took = m.selected[d]
+        if not math.isclose(asked, took, rel_tol=1e-9, abs_tol=1e-12):
+            values = np.asarray(ds[d].values, np.float64)
+            shown = ", ".join(number_text(v) for v in values[:8]) + (
+                ", ..." if values.size > 8 else ""
+            )
+            out.append(
+                f"note: --sel {d}={number_text(asked, 6)} took {d} = "
+                f"{value_text(took, ds[d].attrs.get('units'), tex=False)}, the nearest of "
+                f"{shown}"
+            )
+    if m.reduced:
+        gains = [d for d in m.reduced if d in _gain_dims()]
+        how = "the largest value (worst code)" if _is_code(m.data.attrs) else "the mean"
+        msg = (
+            f"warning: {m.var} is reduced to {how} over {_reduced_text(m)}, which are not "
+            "on the axes"
+        )
+        if gains:
+            are = "is a control gain" if len(gains) == 1 else "are control gains"
+            msg += f"; {', '.join(gains)} {are}: the map mixes different controllers"
+        msg += f"; pick values with --sel {m.reduced[0]}=VALUE or put them on --x/--y"
+        out.append(msg)
+    return out
 
 
 def _is_log(values: np.ndarray) -> bool:
@@ -213,53 +319,69 @@ def _is_log(values: np.ndarray) -> bool:
     return bool(np.allclose(dl, dl[0], rtol=1e-6) and not np.allclose(np.diff(v), v[1] - v[0]))
 
 
-def _title(m: BasinMap) -> str:
-    if m.reduced:
-        what = (
-            f"{m.var} fraction"
-            if _is_boolean(m.data.attrs)
-            else (f"worst {m.var}" if _is_code(m.data.attrs) else f"mean {m.var}")
-        )
-        title = f"{what} over {', '.join(m.reduced)}"
-    else:
-        title = m.var
-    if m.selected:
-        title += " at " + ", ".join(f"{d} = {v:.4g}" for d, v in m.selected.items())
-    if m.n_missing:
-        title += f"\n({m.n_missing} points not done yet)"
-    return title
+def _binary(m: BasinMap) -> bool:
+    """A 0/1 map drawn as yes/no: a flag of values 0 and 1 not averaged over anything."""
+    return _is_boolean(m.data.attrs) and not m.reduced
 
 
-def basin_map_figure(ds: xr.Dataset, m: BasinMap) -> Figure:
-    """basin_map_figure(ds, m) -> matplotlib Figure: pcolormesh of a BasinMap (a line for
-    1-D maps), axes labeled from the coordinates' long_name and units, a colour bar from the
-    variable's (flag meanings as ticks for status codes)."""
-    fig = Figure(figsize=(7.0, 5.2), layout="constrained")
+def _format_axis(ds: xr.Dataset, ax, dim: str, which: str, values: np.ndarray) -> None:
+    axis = ax.xaxis if which == "x" else ax.yaxis
+    (ax.set_xlabel if which == "x" else ax.set_ylabel)(axis_label(ds, dim))
+    if _is_log(values):
+        (ax.set_xscale if which == "x" else ax.set_yscale)("log")
+    elif is_angle(ds[dim].attrs.get("units", "")):
+        pi_axis(axis, float(np.min(values)), float(np.max(values)))
+
+
+#: colours of the yes/no legend of a binary map: viridis' ends, as the fraction scale uses
+_NO, _YES = "#440154", "#fde725"
+
+
+def basin_map_figure(ds: xr.Dataset, m: BasinMap, title: str | None = None) -> Figure:
+    """basin_map_figure(ds, m, title=None) -> matplotlib Figure: pcolormesh of a BasinMap (a
+    line for 1-D maps), axes labeled from the coordinates' long_name and typeset units (angles
+    in multiples of pi), the title of ``map_title`` (``title``, e.g. --title, goes above it);
+    a 0/1 map not averaged gets a yes/no legend, a fraction the 0-1 colour bar, status codes
+    their flag meanings."""
+    fig = Figure(figsize=(7.0, 5.6), layout="constrained")
     ax = fig.add_subplot()
     units = m.data.attrs.get("units", "")
     long_name = m.data.attrs.get("long_name", m.var)
     what = f"{m.var}: {long_name}"
-    bounded, code = _is_boolean(m.data.attrs), _is_code(m.data.attrs)
+    bounded, code, binary = _is_boolean(m.data.attrs), _is_code(m.data.attrs), _binary(m)
     if m.reduced and bounded:
         what = f"fraction of done points with {what}"
     cb_label = "\n".join(textwrap.wrap(what, 50))
-    if units and units != "1":
-        cb_label += f" [{units}]"
+    u = units_tex(units)
+    if u:
+        cb_label += f" [{u}]"
     xv = np.asarray(m.data[m.x].values)
     if m.y is None:
-        ax.plot(xv, m.data.values, "o-")
+        ax.plot(xv, m.data.values, "o-" if not binary else "o", color="tab:blue")
         ax.set_ylabel(cb_label)
         if bounded:
             ax.set_ylim(-0.05, 1.05)
+        if binary:
+            ax.set_yticks([0, 1], labels=["no", "yes"])
+        ax.grid(alpha=0.3)
     else:
         yv = np.asarray(m.data[m.y].values)
-        kw = {"vmin": 0.0, "vmax": 1.0} if bounded else {}
+        kw: dict = {"vmin": 0.0, "vmax": 1.0} if bounded else {}
         if code:
             n_codes = len(m.data.attrs["flag_values"])
             kw = {"vmin": -0.5, "vmax": n_codes - 0.5, "cmap": "viridis"}
+        if binary:
+            kw = {"vmin": -0.5, "vmax": 1.5, "cmap": ListedColormap([_NO, _YES])}
         mesh = ax.pcolormesh(xv, yv, np.ma.masked_invalid(m.data.values), shading="nearest", **kw)
         ax.set_facecolor("0.8")  # done, but no value (NaN)
-        legend = [Patch(facecolor="0.8", label="no value (NaN)")]
+        legend = []
+        if binary:
+            legend += [
+                Patch(facecolor=_YES, edgecolor="0.5", label=f"{m.var}: yes"),
+                Patch(facecolor=_NO, edgecolor="0.5", label=f"{m.var}: no"),
+            ]
+        if np.isnan(m.data.values[m.any_done.values]).any():
+            legend.append(Patch(facecolor="0.8", label="no value (NaN)"))
         not_done = ~m.any_done.values
         if not_done.any():
             white = ListedColormap(["white"])
@@ -267,31 +389,27 @@ def basin_map_figure(ds: xr.Dataset, m: BasinMap) -> Figure:
                 xv, yv, np.ma.masked_where(~not_done, not_done), cmap=white, shading="nearest"
             )
             legend.append(Patch(facecolor="white", edgecolor="0.5", label="not done"))
-        cb = fig.colorbar(mesh, ax=ax)
-        cb.set_label(cb_label)
-        if code and "flag_meanings" in m.data.attrs:
-            meanings = m.data.attrs["flag_meanings"].split()
-            cb.set_ticks(range(len(meanings)), labels=meanings)
-        ax.set_ylabel(_axis_label(ds, m.y))
-        if np.isnan(m.data.values).any():
+        if not binary:
+            cb = fig.colorbar(mesh, ax=ax)
+            cb.set_label(cb_label)
+            if code and "flag_meanings" in m.data.attrs:
+                meanings = m.data.attrs["flag_meanings"].split()
+                cb.set_ticks(range(len(meanings)), labels=meanings)
+        if legend:
             ax.legend(
                 handles=legend,
                 loc="upper left",
-                bbox_to_anchor=(0.0, -0.16),
-                ncol=2,
+                bbox_to_anchor=(1.02, 1.0),
                 fontsize="small",
                 frameon=False,
+                title="\n".join(textwrap.wrap(long_name, 28)) if binary else None,
+                title_fontsize="small",
             )
-        if _is_log(yv):
-            ax.set_yscale("log")
-    ax.set_xlabel(_axis_label(ds, m.x))
-    if _is_log(xv):
-        ax.set_xscale("log")
-    ax.set_title(_title(m))
-    law = ds.attrs.get("control_law")
-    model = ds.attrs.get("model")
-    if law or model:
-        fig.suptitle(f"{model} model, law {law}", fontsize="small")
+        _format_axis(ds, ax, m.y, "y", yv)
+    _format_axis(ds, ax, m.x, "x", xv)
+    ax.set_title(map_title(ds, m), fontsize="medium")
+    if title:
+        fig.suptitle(title)
     return fig
 
 

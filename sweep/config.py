@@ -292,10 +292,9 @@ class ControlSection(BaseModel):
         name = data.get("law", DEFAULT_LAW)
         if not isinstance(name, str) or name not in K.LAWS:
             guess = closest(name, K.LAWS) if isinstance(name, str) else None
-            hint = f"; did you mean {guess!r}?" if guess else ""
+            hint = f"; did you mean {guess!r}?" if guess else ";"
             raise ValueError(
-                f"control.law = {toml_text(name)}: unknown control law{hint} (allowed: "
-                f"{', '.join(K.LAWS)})"
+                f"control.law = {name!r}: unknown control law{hint} allowed: {', '.join(K.LAWS)}"
             )
         target = data.get("target", 2)
         if isinstance(target, bool) or target not in (1, 2) or not isinstance(target, int):

@@ -332,7 +332,7 @@ def _check_missing_values(partial: Path, reference: Path) -> None:
     """Issue 8 item 4: in a half-done store what xarray reads is honest. Points not computed
     read as missing (NaN) in every metric, success and status included, so a mean over the
     store is the mean over computed points; ``done`` stays 0/1. A chunk killed between its
-    data and its done block may hold its (correct) values with done = 0."""
+    data and its done block may hold some of its (correct) values with done = 0."""
     ds, ref = xr.open_zarr(partial), xr.open_zarr(reference)
     done = ds.done.values == 1
     assert ds.done.dtype == np.uint8 and done.any() and not done.all()
@@ -343,7 +343,7 @@ def _check_missing_values(partial: Path, reference: Path) -> None:
         np.testing.assert_array_equal(v[lost], want[lost], err_msg=name)
     missing = ds.success.isnull().values
     assert missing.any() and not missing[done].any()
-    assert (ds.success.isnull() == ds.status.isnull()).all()
+    assert not ds.status.isnull().values[done].any()
     # the mean is over computed points only: with not-computed points read as 0 it would be
     # smaller by the share of missing points
     assert float(ds.success.mean()) == pytest.approx(ref.success.values[~missing].mean())

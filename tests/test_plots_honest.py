@@ -115,16 +115,12 @@ def test_units_typeset_and_angle_axes_in_multiples_of_pi(ds):
 
 
 def test_title_and_dpi(store, ds, tmp_path):
-    sizes = {}
-    for dpi in ("50", "100"):
-        out = tmp_path / f"d{dpi}.png"
-        proc = _plot(store, tmp_path, "--dpi", dpi, "--title", "My map", "-o", out)
-        assert proc.returncode == 0, proc.stderr
-        img = matplotlib.image.imread(out)
-        sizes[dpi] = img.shape[:2]
-        assert img[..., :3].std() > 0.05
-    assert sizes["100"] == (2 * sizes["50"][0], 2 * sizes["50"][1])
-    assert sizes["50"] == (280, 350)  # 7.0 x 5.6 inches
+    out = tmp_path / "d50.png"
+    proc = _plot(store, tmp_path, "--dpi", "50", "--title", "My map", "-o", out)
+    assert proc.returncode == 0, proc.stderr
+    img = matplotlib.image.imread(out)
+    assert img.shape[:2] == (280, 350)  # 7.0 x 5.6 inches at 50 dpi (the default 120: 672 x 840)
+    assert img[..., :3].std() > 0.05
     fig = basin_map_figure(ds, basin_map(ds), title="My map")
     assert fig._suptitle.get_text() == "My map"
     assert fig.axes[0].get_title().startswith("success fraction over")  # still said

@@ -2,13 +2,15 @@
 `sweep config CONFIG` prints the effective config, errors point to the reference and suggest
 the key a typo meant, and numbers are typed strictly.
 
-Every case runs the real `sweep config` console script in its own folder (a few at a time).
+The table of refusals runs the CLI's entry point (``sweep.cli.main``, the code the console
+script runs) in process, each case in its own folder; the reference, the effective config and
+one refusal run the real console script.
 """
 
 from __future__ import annotations
 
+import os
 import tomllib
-from concurrent.futures import ThreadPoolExecutor
 from pathlib import Path
 
 import pytest
@@ -16,6 +18,7 @@ from _sweep_cli import CONFIGS, REPO, run_sweep
 from pydantic import BaseModel
 
 import kernels as K
+from sweep import cli
 from sweep.config import Config, load_config
 
 REFERENCE = REPO / "docs" / "CONFIG.md"
@@ -70,39 +73,47 @@ ACCEPTED = [
 ]
 
 
-def _config(folder: Path, name: str, text: str, *sets: str):
+def _config(folder: Path, text: str, *sets: str, capsys) -> tuple[int, str, str]:
+    """`sweep config case.toml [--set ...]` in ``folder`` through the CLI's entry point."""
     (folder / "case.toml").write_text(text)
     args = [a for s in sets for a in ("--set", s)]
-    return run_sweep("config", "case.toml", *args, cwd=folder)
-
-
-@pytest.fixture(scope="module")
-def refused(tmp_path_factory):
-    with ThreadPoolExecutor(max_workers=4) as pool:
-        futs = {
-            c[0]: pool.submit(_config, tmp_path_factory.mktemp(c[0]), c[0], c[1], *c[2])
-            for c in REFUSED
-        }
-        return {k: f.result() for k, f in futs.items()}
+    cwd = os.getcwd()
+    os.chdir(folder)
+    try:
+        rc = cli.main(["config", "case.toml", *args])
+    finally:
+        os.chdir(cwd)
+    out, err = capsys.readouterr()
+    return rc, out, err
 
 
 @pytest.mark.parametrize(("case", "text", "sets", "parts"), REFUSED, ids=[c[0] for c in REFUSED])
-def test_bad_value_exits_2_naming_it_and_the_reference(refused, case, text, sets, parts):
-    proc = refused[case]
-    assert proc.returncode == 2, (proc.stdout, proc.stderr)
-    lines = proc.stderr.strip().splitlines()
-    assert len(lines) == 1, proc.stderr
+def test_bad_value_exits_2_naming_it_and_the_reference(tmp_path, capsys, case, text, sets, parts):
+    rc, out, err = _config(tmp_path, text, *sets, capsys=capsys)
+    assert rc == 2, (out, err)
+    lines = err.strip().splitlines()
+    assert len(lines) == 1, err
     for part in parts:
         assert part in lines[0], lines[0]
     assert "docs/CONFIG.md" in lines[0]
-    assert proc.stdout == ""
+    assert out == ""
+
+
+def test_the_console_script_refuses_a_typo_with_the_closest_key(tmp_path):
+    (tmp_path / "case.toml").write_text("[control]\nio = 0.2\n")
+    proc = run_sweep("config", "case.toml", cwd=tmp_path)
+    assert proc.returncode == 2 and proc.stdout == ""
+    assert proc.stderr.strip() == (
+        "sweep config: error: unknown key control.io (value 0.2); did you mean control.i0? "
+        "(allowed: law, target, A, B, tk, i0, eta, coils); see docs/CONFIG.md"
+    )
 
 
 @pytest.mark.parametrize(("case", "text"), ACCEPTED, ids=[c[0] for c in ACCEPTED])
-def test_valid_numbers_are_accepted(tmp_path, case, text):
-    proc = _config(tmp_path, case, text)
-    assert proc.returncode == 0, proc.stderr
-    effective = tomllib.loads(proc.stdout)
+def test_valid_numbers_are_accepted(tmp_path, capsys, case, text):
+    rc, out, err = _config(tmp_path, text, capsys=capsys)
+    assert rc == 0, err
+    effective = tomllib.loads(out)
     given = tomllib.loads(text)
     for section, keys in given.items():
         for k, v in keys.items():

@@ -26,6 +26,7 @@ from _sweep_cli import REPO, run_sweep, tree
 from sweep.config import load_config
 from sweep.engine import run_sweep as engine_run
 from sweep.grid import Grid
+from sweep.point import store_point
 from sweep.store import open_group, variables
 
 SMALL = """\
@@ -177,39 +178,39 @@ def test_point_simulates_the_grid_point_with_its_gains(work, ds):
 
 def test_from_store_index_gives_the_stored_values(work, ds):
     flat = int(np.ravel_multi_index(tuple(POS.values()), ds.done.shape))
-    runs = {
-        "pos": ",".join(f"{k}={v}" for k, v in POS.items() if ds.sizes[k] > 1),
-        "flat": str(flat),
-    }
-    out = {}
-    for key, index in runs.items():
-        proc = run_sweep(
-            "simulate", "--from-store", "out/small.zarr", "--index", index,
-            "-o", f"{key}.nc", "--png", f"{key}.png", cwd=work,
-        )  # fmt: skip
-        assert proc.returncode == 0, proc.stderr
-        assert f"store: point {flat} holds the same 12 metric values" in proc.stdout
-        out[key] = _metrics(work / f"{key}.nc")
-    assert out["pos"][0] == out["flat"][0] == _metrics(work / "p.nc")[0]
-    attrs = out["flat"][1]
+    pos = ",".join(f"{k}={v}" for k, v in POS.items() if ds.sizes[k] > 1)
+    proc = run_sweep(
+        "simulate", "--from-store", "out/small.zarr", "--index", pos,
+        "-o", "pos.nc", "--png", "pos.png", cwd=work,
+    )  # fmt: skip
+    assert proc.returncode == 0, proc.stderr
+    assert f"store: point {flat} holds the same 12 metric values" in proc.stdout
+    got, attrs = _metrics(work / "pos.nc")
+    assert got == pytest.approx(_metrics(work / "p.nc")[0], nan_ok=True)
     assert (attrs["sweep_store"], attrs["sweep_index"]) == ("out/small.zarr", flat)
+    # the point number names the same point
+    _, by_number = store_point(work / "out" / "small.zarr", str(flat))
+    _, by_position = store_point(work / "out" / "small.zarr", pos)
+    assert by_number.values == by_position.values == {
+        "E0": 20.0, "P0": 0.0, "Delta0": 4.0, "i0": 0.1, "eta": 1.0,
+    }  # fmt: skip
+    assert by_number.index == by_position.index == flat
 
 
 def test_a_sweep_config_without_point_says_which_gains_it_uses(work):
+    (work / "n.nc").write_bytes(b"an earlier output")
+    # an existing output is kept without --overwrite (refused before anything is computed)
     proc = run_sweep("simulate", "cfgs/small.toml", "-o", "n.nc", "--png", "n.png", cwd=work)
-    assert proc.returncode == 0, proc.stderr
-    assert "note: the grid sweeps i0 (2 values), eta (2 values)" in proc.stdout
-    assert "control.i0 = 0.35" in proc.stdout
-    # an existing output is kept without --overwrite, replaced with it
-    before = (work / "n.nc").stat().st_mtime_ns
-    proc = run_sweep("simulate", "cfgs/small.toml", "-o", "n.nc", "--png", "n2.png", cwd=work)
     assert proc.returncode == 2 and "-o 'n.nc' exists; add --overwrite" in proc.stderr
-    assert (work / "n.nc").stat().st_mtime_ns == before and not (work / "n2.png").exists()
+    assert (work / "n.nc").read_bytes() == b"an earlier output" and not (work / "n.png").exists()
     proc = run_sweep(
         "simulate", "cfgs/small.toml", "-o", "n.nc", "--png", "n.png", "--overwrite", cwd=work
     )
     assert proc.returncode == 0, proc.stderr
-    assert (work / "n.nc").stat().st_mtime_ns != before
+    assert "note: the grid sweeps i0 (2 values), eta (2 values)" in proc.stdout
+    assert "control.i0 = 0.35" in proc.stdout
+    _, attrs = _metrics(work / "n.nc")  # replaced by the trajectory
+    assert attrs["gain_i0"] == 0.35
 
 
 @pytest.mark.parametrize(

@@ -199,7 +199,7 @@ def wrong_type(draw) -> Bad:
         return Bad(BASE, _set(key, f'"{word}"'), key, word)
     if kind == "list":
         return Bad(BASE, _set(key, "[1.0, 2.0]"), key, "[1.0, 2.0]")
-    return Bad(BASE, _set(key, "{x = 1}"), key, "'x': 1")
+    return Bad(BASE, _set(key, "{x = 1}"), key, ("{x = 1}", "'x': 1"))  # TOML or Python
 
 
 @st.composite

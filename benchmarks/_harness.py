@@ -712,6 +712,70 @@ def xla_cost(fn, *args, lanes: int = 1) -> dict[str, float]:
     return {k: float(cost[k]) / lanes for k in keys if k in cost}
 
 
+# -- the machine's peak -----------------------------------------------------------------------
+
+
+def fma_units(vendor: str, family: int | None, flags: Iterable[str]) -> tuple[int, str]:
+    """(FMA pipes per core, why): how many vector fused multiply-adds a core starts per cycle.
+
+    AMD Zen 1-5 have two FMA-capable FP pipes; Intel cores with AVX2 or AVX-512 two (some
+    Xeon Silver/Bronze parts fuse one 512-bit unit: the figure is then an upper bound).
+    """
+    flags = set(flags)
+    if vendor == "AuthenticAMD" and family in (23, 25, 26):
+        return 2, "AMD Zen: 2 FMA pipes per core"
+    if vendor == "GenuineIntel" and "fma" in flags:
+        return 2, "Intel with FMA: 2 FMA ports per core (1 on some Xeon Silver/Bronze)"
+    return 1, "FMA pipes not known for this CPU: 1 assumed"
+
+
+def _clock_kernel():
+    import numba
+
+    @numba.njit
+    def chain(n, a, b):
+        x = a
+        for _ in range(n):  # 4 dependent one-cycle integer ops per iteration
+            x = (x + a) ^ b
+            x = (x + b) ^ a
+        return x
+
+    return chain
+
+
+def measure_clock_ghz(n: int = 100_000_000, repeats: int = 5) -> float:
+    """The core clock (GHz) as a chain of dependent one-cycle integer ops runs it: 4 n adds and
+    xors in sequence, whose latency is one cycle on every x86 core, over the thread's CPU time;
+    the best of ``repeats``."""
+    chain = _clock_kernel()
+    chain(10, 3, 5)
+    best = math.inf
+    for _ in range(repeats):
+        t = time.thread_time()  # CPU time: a preempted thread's waits are not cycles
+        chain(n, 12345, 678)
+        best = min(best, time.thread_time() - t)
+    return 4 * n / best / 1e9
+
+
+def peak_gflops(machine: Machine, clock_ghz: float, cores: int | None = None) -> dict[str, Any]:
+    """Float64 peak of ``cores`` (default: the machine's usable cores) at ``clock_ghz``:
+    cores x lanes (FP unit width / 64) x FMA pipes x 2 flops x clock; with the terms."""
+    cores = cores or machine.cores
+    bits = machine.fp_bits or (512 if "AVX-512F" in machine.isa else 256)
+    lanes = bits // 64
+    units, why = fma_units(machine.vendor, machine.family, {f.lower() for f in machine.isa})
+    return {
+        "gflops": cores * lanes * units * 2 * clock_ghz,
+        "cores": cores,
+        "lanes": lanes,
+        "fma_units": units,
+        "clock_ghz": clock_ghz,
+        "text": f"{cores} cores x {lanes} float64 lanes ({bits}-bit FP units) x {units} FMA "
+        f"pipes x 2 flops x {clock_ghz:.2f} GHz = {cores * lanes * units * 2 * clock_ghz:.1f} "
+        f"GFLOP/s ({why})",
+    }
+
+
 # -- RESULTS.md -------------------------------------------------------------------------------
 
 NEW_RESULTS = """# Benchmark results

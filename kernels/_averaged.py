@@ -31,6 +31,7 @@ from jax import Array
 
 from ._magnetic import bessel_gain
 from ._params import ModelParams
+from ._xla_math import divisor_sqrt
 
 _FOUR_OVER_PI = 4.0 / jnp.pi
 
@@ -148,8 +149,8 @@ def envelope_rhs_rows(t, w, p: ModelParams, i1, i2, *, gain=bessel_gain) -> tupl
     eps2 = p.friction_eps * p.friction_eps
     n1 = x1 * x1 + y1 * y1
     n2 = x2 * x2 + y2 * y2
-    g1 = _FOUR_OVER_PI * W * p.zeta1 / jnp.sqrt(n1 + eps2)
-    g2 = _FOUR_OVER_PI * W * p.zeta2 / jnp.sqrt(n2 + eps2)
+    g1 = _FOUR_OVER_PI * W * p.zeta1 / divisor_sqrt(n1 + eps2)  # sqrt (n + eps^2 > tiny)
+    g2 = _FOUR_OVER_PI * W * p.zeta2 / divisor_sqrt(n2 + eps2)
     inv_2bW2 = 1.0 / (2.0 * p.b * W * W)
     om1 = n1 / (16.0 * W) + (p.kmag / W) * i1 * gain(n1 * inv_2bW2)
     om2 = n2 / (16.0 * W) + (p.kmag / W) * i2 * gain(n2 * inv_2bW2)

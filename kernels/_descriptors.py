@@ -9,8 +9,9 @@ from __future__ import annotations
 from typing import NamedTuple
 
 import jax.numpy as jnp
-import numpy as np
 from jax import Array
+
+from ._xla_math import divisor_sqrt
 
 
 class EnergyMatrix(NamedTuple):
@@ -52,11 +53,9 @@ def epq_from_energy_matrix(m: EnergyMatrix) -> tuple[Array, Array, Array]:
     E = E11 + E22, P = (E11 - E22)/E, Q = E12/sqrt(E11 E22). Q is clipped to [-1, 1] and finite
     for a pendulum at rest (E11 E22 is floored at the smallest normal number of its dtype).
 
-    The floor is applied after the square root, max(sqrt(prod), sqrt(tiny)): the same value
-    (sqrt is monotonic and sqrt(tiny) is exact), but XLA no longer sees a / sqrt(b), which it
-    rewrites into a * rsqrt(b); its float64 rsqrt is scalar code on AVX2, which keeps the
-    whole fused RK stage from vectorizing (benchmarks/RESULTS.md), and an approximation with
-    Newton steps on AVX-512, so that the bits of Q depended on the CPU.
+    The floor is applied after the square root (``divisor_sqrt``: the same value, sqrt being
+    monotonic), so that XLA compiles a correctly rounded sqrt and divide on every CPU instead
+    of its rsqrt (scalar on AVX2, approximate on AVX-512).
 
     Parameters
     ----------
@@ -71,9 +70,7 @@ def epq_from_energy_matrix(m: EnergyMatrix) -> tuple[Array, Array, Array]:
     """
     E = m.E11 + m.E22
     P = (m.E11 - m.E22) / E
-    prod = m.E11 * m.E22
-    root_tiny = np.sqrt(jnp.finfo(jnp.result_type(prod)).tiny)  # 2^-511 in float64: exact
-    Q = m.E12 / jnp.maximum(jnp.sqrt(prod), root_tiny)
+    Q = m.E12 / divisor_sqrt(m.E11 * m.E22)
     return E, P, jnp.clip(Q, -1.0, 1.0)
 
 

@@ -227,17 +227,18 @@ def early_exit(payload: dict) -> dict:
     log: list[tuple[int, int, int, float]] = []
     inner = I._advance
 
-    def advance(model, controller, *args):  # (..., carry, n_start, n_stop) -> carry
-        n0, n1 = int(args[-2]), int(args[-1])
+    def advance(*args):  # (model, controller, tableau, dt, metrics, width, p, g, th, carry,
+        # n_start, n_stop, n_blocks): blocks of ``width`` lanes, each leaving when decided
+        n0, n1, nb, width = int(args[-3]), int(args[-2]), int(args[-1]), args[5]
         c = time.process_time()
-        out = jax.block_until_ready(inner(model, controller, *args))
+        out = jax.block_until_ready(inner(*args))
         spent = time.process_time() - c
-        active = np.asarray(out.active)
-        t_stop = np.asarray(out.t_stop)
-        width, ran = active.shape[0], n1 - n0
-        if not active.any():  # left early: the last step is the latest stop
-            ran = min(ran, max(int(np.rint(t_stop.max() / prob.dt)) - n0, 1))
-        log.append((width, n0, ran, spent))
+        carried = [m.name for m in args[4] if m.carried]
+        active = np.asarray(out.core.active)[: nb * width].reshape(nb, width)
+        t_stop = np.asarray(out.metrics[carried.index("t_stop")])[: nb * width]
+        last = np.rint(t_stop.reshape(nb, width).max(axis=1) / prob.dt).astype(int) - n0
+        ran = np.where(active.any(axis=1), n1 - n0, np.clip(last, 0, n1 - n0))
+        log.append((nb * width, n0, int(ran.sum()) * width / max(nb * width, 1), spent))
         return out
 
     I._advance = advance
@@ -318,13 +319,14 @@ def cost(payload: dict) -> dict:
     prob = PB.BenchProblem.from_preset(t_end=1e-3)
     y0, i0, _ = PB.make_points(B, 0, prob)
     ctrl = K.Controller("feedback")
+    records = tuple(K.METRICS.values())
     p = I._batch_tree(prob.model_params(), B, jnp.float64)
-    g = I._batch_tree(K.Gains(i0=jnp.asarray(i0)), B, jnp.float64)
+    g = I._batch_tree(ctrl.gains_of(K.Gains(i0=jnp.asarray(i0))), B, jnp.float64)
     th = I._batch_tree(prob.thresholds(), B, jnp.float64)
-    c0 = I._init(K.FULL, ctrl, prob.dt, jnp.asarray(y0), p, g, th)
+    c0 = I._init(K.FULL, ctrl, prob.dt, records, jnp.asarray(y0), p, g, th, jnp.int32(B))
 
     def one_step(c):
-        return I._step(K.FULL, ctrl, prob.dt, p, g, th, 0, c)
+        return I._step(K.FULL, ctrl, K.RK4, prob.dt, records, p, g, th, 0, c)
 
     out = H.xla_cost(one_step, c0, lanes=B)
     out["clock_ghz"] = H.measure_clock_ghz()
@@ -396,7 +398,7 @@ def report_early(r: dict) -> list[str]:
     waste = r["lane_steps"] / r["useful_steps"]
     return [
         f"{r['B']} points, t_end = {r['t_end']:g} s, one core, CPU time. The project: "
-        f"{r['n_segments']} segments at widths {r['widths']}; {r['lane_steps']:.3e} lane-steps "
+        f"{r['n_segments']} segments over {r['widths']} lanes; {r['lane_steps']:.3e} lane-steps "
         f"computed for {r['useful_steps']:.3e} useful ones ({waste:.2f} x: frozen and padding "
         f"lanes); {r['segments_s']:.3f} s inside the compiled segments "
         f"({proj_ns:.1f} ns per lane-step computed), {r['total_s'] - r['segments_s']:.3f} s "
@@ -417,7 +419,7 @@ def report_compile(r: dict) -> list[str]:
     return [
         f"A fresh process, one core, persistent cache off: the first call of a {r['points']}-point "
         f"chunk took {w[0]:.2f} s, the same chunk again {w[1]:.2f} s, the next chunk "
-        f"{w[2]:.2f} s (new bucket shapes). Compiled: {total:.2f} s in "
+        f"{w[2]:.2f} s. Compiled: {total:.2f} s in "
         f"{sum(len(v) for v in r['by_fn'].values())} programs; {parts}.",
     ]
 

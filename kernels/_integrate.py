@@ -16,7 +16,6 @@ carried metric record (``kernels.METRICS``).
 
 from __future__ import annotations
 
-import math
 from collections.abc import Mapping, Sequence
 from functools import partial
 from typing import NamedTuple
@@ -63,9 +62,11 @@ class Thresholds(NamedTuple):
 #: model's coarse steps would otherwise pay every few steps (benchmarks/RESULTS.md)
 SEGMENT_TIME = 0.5
 MIN_SEGMENT_STEPS = 20
-#: lane-steps below which a segment costs more in dispatch (and a compiled bucket shape) than
-#: it computes: the batch is not compacted narrower than this over the segment's steps
-MIN_SEGMENT_WORK = 16384
+#: lanes of one block of the early-exit loop (integrate_metrics): the batch is advanced block
+#: by block, each block leaving its segment as soon as none of its trajectories is active, and
+#: compaction packs the active trajectories into the leading blocks, so that one compiled
+#: program serves every compaction level (benchmarks/RESULTS.md: the block width measured)
+BLOCK_LANES = 256
 
 #: narrowest batch the kernels run (see integrate_metrics)
 MIN_WIDTH = 8
@@ -289,24 +290,46 @@ _STATIC = ("model", "controller", "tableau", "dt", "metrics")
 
 
 @partial(jax.jit, static_argnames=("model", "controller", "dt", "metrics"))
-def _init(model, controller, dt, metrics, y0, p, g, th):
-    return _init_carry(model, controller, dt, metrics, _internal(model, y0), p, g, th)
+def _init(model, controller, dt, metrics, y0, p, g, th, n_valid):
+    """The carry at t = 0; lanes from n_valid on (padding) start inactive."""
+    c = _init_carry(model, controller, dt, metrics, _internal(model, y0), p, g, th)
+    active = c.core.active & (jnp.arange(c.core.active.shape[-1]) < n_valid)
+    return c._replace(core=c.core._replace(active=active))
 
 
-@partial(jax.jit, static_argnames=_STATIC, donate_argnames=("carry",))
-def _advance(model, controller, tableau, dt, metrics, p, g, th, carry, n_start, n_stop):
-    """Steps n_start..n_stop-1, leaving the loop as soon as no trajectory is active."""
+def _lanes(tree, start, width: int):
+    """The lanes start..start+width-1 (last axis) of every leaf; 0-d leaves are shared."""
+    return jax.tree_util.tree_map(
+        lambda v: v if v.ndim == 0 else jax.lax.dynamic_slice_in_dim(v, start, width, v.ndim - 1),
+        tree,
+    )
 
-    def cond(state):
-        n, c = state
-        return (n < n_stop) & jnp.any(c.core.active)
 
-    def body(state):
-        n, c = state
-        return n + 1, _step(model, controller, tableau, dt, metrics, p, g, th, n, c)
+@partial(jax.jit, static_argnames=(*_STATIC, "width"), donate_argnames=("carry",))
+def _advance(model, controller, tableau, dt, metrics, width, p, g, th, carry, n_start, n_stop,
+             n_blocks):  # fmt: skip
+    """Steps n_start..n_stop-1 of the first n_blocks blocks of ``width`` lanes, block by block;
+    a block leaves the loop as soon as none of its trajectories is active. One program for
+    every n_blocks: compaction never compiles a new shape."""
 
-    _, carry = jax.lax.while_loop(cond, body, (n_start, carry))
-    return carry
+    def block(b, carry):
+        start = b * width
+        pb, gb, tb, cb = _lanes((p, g, th, carry), start, width)
+
+        def cond(state):
+            n, c = state
+            return (n < n_stop) & jnp.any(c.core.active)
+
+        def body(state):
+            n, c = state
+            return n + 1, _step(model, controller, tableau, dt, metrics, pb, gb, tb, n, c)
+
+        _, cb = jax.lax.while_loop(cond, body, (n_start, cb))
+        return jax.tree_util.tree_map(
+            lambda v, u: jax.lax.dynamic_update_slice_in_dim(v, u, start, v.ndim - 1), carry, cb
+        )
+
+    return jax.lax.fori_loop(0, n_blocks, block, carry)
 
 
 @partial(jax.jit, static_argnames=(*_STATIC, "n_steps"))
@@ -403,6 +426,7 @@ def integrate_metrics(
     early_exit: bool = True,
     segment_steps: int | None = None,
     min_bucket: int | None = None,
+    block_lanes: int | None = None,
     tableau: ButcherTableau = RK4,
     metrics: Sequence[Metric | str] | None = None,
 ) -> dict[str, np.ndarray]:
@@ -426,10 +450,11 @@ def integrate_metrics(
         Default ``Thresholds()``; fields 0-d or (B,).
     early_exit : bool
         Advance in segments of ``segment_steps`` steps (default: the steps of SEGMENT_TIME =
-        0.5 s, at least MIN_SEGMENT_STEPS), each leaving as soon as no trajectory is active,
-        and compact the batch to the still-active trajectories (padded to a power of two, at
-        least ``min_bucket``, default MIN_SEGMENT_WORK / segment_steps) whenever they fill
-        half of it or less. Never changes a value.
+        0.5 s, at least MIN_SEGMENT_STEPS), block by block (``block_lanes`` lanes, default
+        BLOCK_LANES or the batch rounded up to a power of two if narrower), each block leaving
+        its segment as soon as none of its trajectories is active; between segments the
+        active trajectories are packed into the leading blocks, and only those run (never
+        fewer lanes than ``min_bucket``). Never changes a value.
     tableau : ButcherTableau
         The explicit RK scheme (default ``RK4``).
     metrics : sequence of Metric or str, optional
@@ -454,14 +479,18 @@ def integrate_metrics(
         raise ValueError(f"y0 must have shape ({model.n_state}, B), got {y0.shape}")
     records = _metric_records(metrics)
     n_points = y0.shape[1]
-    # XLA compiles batches narrower than a few lanes differently (bitwise different results);
-    # padding to MIN_WIDTH keeps every trajectory on the same code path whatever its batch.
-    B = max(n_points, MIN_WIDTH)
     n_steps = n_steps_for(dt, t_end)
     if segment_steps is None:
         segment_steps = max(MIN_SEGMENT_STEPS, round(SEGMENT_TIME / dt))
-    if min_bucket is None:  # a bucket's segment does at least MIN_SEGMENT_WORK lane-steps
-        min_bucket = 1 << max(0, math.ceil(MIN_SEGMENT_WORK / segment_steps) - 1).bit_length()
+    # XLA compiles batches narrower than a few lanes differently (bitwise different results);
+    # padding to MIN_WIDTH keeps every trajectory on the same code path whatever its batch,
+    # and the early-exit loop pads to whole blocks (all of one width: one code path)
+    B = max(n_points, MIN_WIDTH)
+    if early_exit:
+        width = block_lanes or min(BLOCK_LANES, 1 << (B - 1).bit_length())
+        if width < MIN_WIDTH:
+            raise ValueError(f"block_lanes = {width} must be at least {MIN_WIDTH}")
+        B = -(-B // width) * width
     p = _batch_tree(params, n_points, dtype)
     g = _batch_tree(controller.gains_of(gains), n_points, dtype)
     th = _batch_tree(thresholds or Thresholds(), n_points, dtype)
@@ -470,54 +499,35 @@ def integrate_metrics(
         sel = np.concatenate([np.arange(n_points), pad])
         y0, p, g, th = _take_lanes((y0, p, g, th), sel)
     static = (model, controller, tableau, dt, records)
-    carry = _init(model, controller, dt, records, y0, p, g, th)
+    carry = _init(model, controller, dt, records, y0, p, g, th, jnp.int32(n_points))
     if not early_exit:
         return _finish(_advance_all(*static, n_steps, p, g, th, carry), records, n_points)
 
     trees = (p, g, th, carry)
-    index = np.arange(B)  # original position of each slot of the current (compacted) batch
-    final = jax.tree_util.tree_map(np.array, carry)  # filled slot by slot at the end
+    index = np.arange(B)  # original lane of each slot of the current (packed) batch
+    n_blocks = B // width
+    min_blocks = -(-(min_bucket or 1) // width)
     n = 0
     while n < n_steps:
         n_stop = min(n + segment_steps, n_steps)
         p, g, th, carry = trees
-        carry = _advance(*static, p, g, th, carry, jnp.int32(n), jnp.int32(n_stop))
+        carry = _advance(*static, width, p, g, th, carry, jnp.int32(n), jnp.int32(n_stop),
+                         jnp.int32(n_blocks))  # fmt: skip
         trees = (p, g, th, carry)
         n = n_stop
         active = np.asarray(carry.core.active)
         n_active = int(active.sum())
         if n_active == 0:
             break
-        size = len(index)
-        if n_active <= size // 2 and size > max(min_bucket, MIN_WIDTH):
-            new_size = max(min_bucket, MIN_WIDTH, 1 << (n_active - 1).bit_length())
-            keep = np.flatnonzero(active)
-            done = np.flatnonzero(~active)
-            _scatter(final, carry, index, done)
-            pad = np.full(new_size - n_active, keep[0])
-            sel = np.concatenate([keep, pad])
+        need = max(-(-n_active // width), min(min_blocks, n_blocks))
+        if need < n_blocks:  # pack: the active lanes first, in order, then the decided ones
+            sel = np.concatenate([np.flatnonzero(active), np.flatnonzero(~active)])
             trees = _take_lanes(trees, sel)
-            pc = trees[3]
-            mask = np.zeros(new_size, bool)
-            mask[:n_active] = True
-            core = pc.core._replace(active=pc.core.active & jnp.asarray(mask))
-            trees = (*trees[:3], pc._replace(core=core))
-            index = np.concatenate([index[keep], np.full(new_size - n_active, -1)])
-    _scatter(final, trees[3], index, np.arange(len(index)))
+            index = index[sel]
+            n_blocks = need
+    order = np.argsort(index)  # slot of each original lane
+    final = jax.tree_util.tree_map(lambda v: np.asarray(v)[..., order], trees[3])
     return _finish(final, records, n_points)
-
-
-def _scatter(final: _Carry, carry: _Carry, index: np.ndarray, slots: np.ndarray) -> None:
-    """Copy the slots of the current batch into their original positions of ``final``
-    (padding slots, index -1, are skipped)."""
-    slots = slots[index[slots] >= 0]
-    if len(slots) == 0:
-        return
-    dest = index[slots]
-    for f_arr, c_arr in zip(
-        jax.tree_util.tree_leaves(final), jax.tree_util.tree_leaves(carry), strict=True
-    ):
-        f_arr[..., dest] = np.asarray(c_arr)[..., slots]
 
 
 @partial(jax.jit, static_argnames=("model", "controller", "tableau", "dt", "save_every", "n_saves"))

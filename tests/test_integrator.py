@@ -94,6 +94,32 @@ def test_early_exit_and_compaction_change_no_metric(small):
     assert (ref["t_stop"] < 20.0).any()
 
 
+def test_blocks_packed_between_segments_change_no_metric_and_compile_once(small):
+    """Early exit in blocks: 37 trajectories (every ending, several stop times) in blocks of
+    8 lanes, packed into fewer blocks as they are decided, give the metrics of the full-batch
+    loop bit for bit; the segments run one compiled program whatever the number of blocks."""
+    from kernels import _integrate as I
+
+    y0, g = _mixed_batch(small)
+    rng = np.random.default_rng(5)
+    reps = [y0] + [y0 * (1.0 + 0.01 * rng.standard_normal(y0.shape)) for _ in range(4)]
+    y = jnp.concatenate(reps, axis=1)[:, :37]
+    gg = K.Gains(i0=jnp.tile(g["i0"], 5)[:37] * rng.uniform(0.5, 1.5, 37), eta=0.2)
+    kw = dict(dt=1e-3, t_end=8.0, law="feedback_decay")
+    ref = _metrics(K.FULL, small, y, gg, early_exit=False, **kw)
+    before = I._advance._cache_size()
+    blocks = _metrics(K.FULL, small, y, gg, segment_steps=300, block_lanes=8, **kw)
+    assert I._advance._cache_size() == before + 1
+    kept = _metrics(K.FULL, small, y, gg, segment_steps=300, block_lanes=8, min_bucket=40, **kw)
+    for name in K.METRICS:
+        np.testing.assert_array_equal(blocks[name], ref[name], err_msg=name)
+        np.testing.assert_array_equal(kept[name], ref[name], err_msg=name)
+    stops = ref["t_stop"]
+    assert len(np.unique(np.round(stops))) > 4 and (stops < 4.0).sum() > 8  # blocks emptied
+    with pytest.raises(ValueError, match="block_lanes = 4"):
+        _metrics(K.FULL, small, y, gg, block_lanes=4, **kw)
+
+
 def test_each_trajectory_same_alone_as_in_a_mixed_batch(small):
     y0, g = _mixed_batch(small)
     kw = dict(dt=1e-3, t_end=20.0, law="feedback_decay")

@@ -110,6 +110,7 @@ class BenchProblem:
 
         need = {
             "model.kind": (cfg.model.kind, "full"),
+            "model.friction_smoothing": (cfg.model.friction_smoothing, "tanh"),
             "control.law": (cfg.control.law, "feedback"),
             "control.target": (cfg.control.target, 2),
             "integrator.precision": (cfg.integrator.precision, "float64"),

@@ -25,7 +25,7 @@ from ._control import (
     register_law,
 )
 from ._metrics import METRICS, Metric, Outcome, Step, register_metric
-from ._names import STATUS_MEANINGS, Status
+from ._names import FRICTION_SMOOTHINGS, STATUS_MEANINGS, Status
 from ._registry import Registry, UnknownNameError
 from ._rig import PRESETS, RIG_ATTRS, RIG_FIELDS, RigParams
 from ._setup import PrecisionError, check_dtype, configure_jax, cpu_features, xla_cpu_flags
@@ -67,8 +67,10 @@ _LAZY = {
     "EPD": "_models",
     "EPD_PRINTED": "_models",
     "FULL": "_models",
+    "FULL_ALGEBRAIC": "_models",
     "MODELS": "_models",
     "Model": "_models",
+    "full_model": "_models",
     "ModelParams": "_params",
     "model_params": "_params",
     "ButcherTableau": "_rk",
@@ -99,6 +101,7 @@ def __dir__():
 #: every public name: the JAX-free ones imported above, then the lazy ones
 __all__ = [
     "CONTROL_KEYS",
+    "FRICTION_SMOOTHINGS",
     "LAWS",
     "METRICS",
     "PRESETS",

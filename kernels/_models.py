@@ -27,6 +27,7 @@ from ._descriptors import (
     state_from_epd,
 )
 from ._full import full_rhs
+from ._names import FRICTION_SMOOTHINGS
 
 #: the pendulum angles and velocities every model reports in a time series
 ANGLES = ("phi1", "v1", "phi2", "v2")
@@ -174,6 +175,41 @@ FULL = Model(
     from_angles=lambda x, p: x,
     series=_full_series,
 )
+
+
+def _full_rhs_algebraic(t, y, p, i1, i2):
+    return full_rhs(t, y, p, i1, i2, smoothing="algebraic")
+
+
+#: the full model with the algebraic smooth sign v / sqrt(v^2 + eps^2) (``full_model``)
+FULL_ALGEBRAIC = replace(FULL, rhs=_full_rhs_algebraic)
+
+
+def full_model(smoothing: str = "tanh") -> Model:
+    """full_model(smoothing="tanh") -> the full model with that smooth sign of the friction.
+
+    Parameters
+    ----------
+    smoothing : str
+        "tanh" (``FULL``, the default) or "algebraic" (``FULL_ALGEBRAIC``); see
+        ``kernels.smooth_sgn``.
+
+    Returns
+    -------
+    Model
+
+    Raises
+    ------
+    ValueError
+        An unknown smoothing (naming the allowed ones).
+    """
+    if smoothing not in FRICTION_SMOOTHINGS:
+        raise ValueError(
+            f"friction smoothing must be one of {FRICTION_SMOOTHINGS}, got {smoothing!r}"
+        )
+    return FULL if smoothing == "tanh" else FULL_ALGEBRAIC
+
+
 ENVELOPE = Model(
     "envelope",
     ("w1_re", "w1_im", "w2_re", "w2_im"),

@@ -1,4 +1,5 @@
-"""The per-trajectory status codes (the ``status`` metric), importable without JAX."""
+"""Names importable without JAX: the per-trajectory status codes (the ``status`` metric) and
+the friction smoothings of the full model."""
 
 from __future__ import annotations
 
@@ -24,3 +25,8 @@ STATUS_MEANINGS = {
     Status.INVALID: "left_model_validity",
     Status.SINGULAR: "frozen_at_singular_boundary",
 }
+
+
+#: the smooth signs that can replace sgn in the full model's friction (7), the first the
+#: default: tanh(v / eps) and v / sqrt(v^2 + eps^2) (kernels.smooth_sgn, model.friction_smoothing)
+FRICTION_SMOOTHINGS = ("tanh", "algebraic")

@@ -25,7 +25,8 @@ class Problem:
     Parameters
     ----------
     model : kernels.Model
-        ``kernels.MODELS[cfg.model.form]``.
+        ``kernels.MODELS[cfg.model.form]``; for the full model the one of
+        model.friction_smoothing (``kernels.full_model``).
     controller : kernels.Controller
         The law record bound to its options and the target.
     metrics : tuple of kernels.Metric
@@ -58,6 +59,8 @@ class Problem:
         )
         dtype = np.float32 if cfg.integrator.precision == "float32" else np.float64
         model = K.MODELS[cfg.model.form]
+        if model is K.FULL:
+            model = K.full_model(cfg.model.friction_smoothing)
         return cls(model, ctrl, records.metrics, cfg.model_dt, cfg.integrator.t_end, dtype)
 
 

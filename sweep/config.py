@@ -113,16 +113,31 @@ class RigOverrides(_Strict):
 class ModelSection(_Strict):
     """[model]: ``kind`` ("full" (6)-(7) or "averaged"), ``averaged_form`` ("envelope",
     regular at P = +-1, or "epd", (17)), ``magnets`` (Table 2 preset), ``friction_eps``
-    (rad/s), ``phi_max`` (rad), ``p_singular`` (status 3 of the epd form), ``params``."""
+    (rad/s), ``friction_smoothing`` (the full model's smooth sign: "tanh" or "algebraic"),
+    ``phi_max`` (rad), ``p_singular`` (status 3 of the epd form), ``params``."""
 
     kind: Literal["full", "averaged"] = "full"
     #: averaged sweeps use the regular envelope form; "epd" is the (E, P, Delta) form (17)
     averaged_form: Literal["envelope", "epd"] = "envelope"
     magnets: Literal["large", "small"] = "small"
     friction_eps: Positive = 1e-3
+    #: the smooth sign of width friction_eps replacing sgn in (7) (kernels.smooth_sgn):
+    #: tanh(v/eps), or the cheaper v/sqrt(v^2 + eps^2); the averaged forms have their own
+    #: averaged friction direction and take only the default
+    friction_smoothing: Literal[K.FRICTION_SMOOTHINGS] = K.FRICTION_SMOOTHINGS[0]
     phi_max: Annotated[float, Field(gt=0, le=math.pi)] = 1.2
     p_singular: Annotated[float, Field(gt=0, lt=1)] = 0.999
     params: RigOverrides = RigOverrides()
+
+    @model_validator(mode="after")
+    def _smoothing_of_the_full_model(self):
+        if self.kind != "full" and self.friction_smoothing != K.FRICTION_SMOOTHINGS[0]:
+            raise ValueError(
+                f"model.friction_smoothing = {self.friction_smoothing!r} applies to the full "
+                f"model only (model.kind = 'full'); the averaged forms take "
+                f"{K.FRICTION_SMOOTHINGS[0]!r}"
+            )
+        return self
 
     @property
     def form(self) -> str:

@@ -50,6 +50,12 @@ CASES = [
     Case("out-of-range", "[success]\ns_reach = 1.5\n", "success.s_reach"),
     Case("wrong-type", '[integrator]\ndt = "fast"\n', "integrator.dt"),
     Case("bad-enum", '[control]\nlaw = "bang_bang"\n', "control.law"),
+    Case("bad-smoothing", '[model]\nfriction_smoothing = "erf"\n', "model.friction_smoothing"),
+    Case(
+        "smoothing-of-the-averaged-model",
+        '[model]\nkind = "averaged"\nfriction_smoothing = "algebraic"\n',
+        "model.friction_smoothing",
+    ),
     Case("t_end-not-multiple-of-dt", "[integrator]\ndt = 0.003\nt_end = 1.0\n", "integrator.t_end"),
     Case("s_hold-above-s_reach", "[success]\ns_reach = 0.6\ns_hold = 0.8\n", "success.s_hold"),
     Case("grid-range-missing-num", "[grid]\nE0 = {start = 1.0, stop = 2.0}\n", "grid.E0.num"),

@@ -69,6 +69,8 @@ def configs(draw):
         model["averaged_form"] = draw(st.sampled_from(["envelope", "epd"]))
         model["magnets"] = draw(st.sampled_from(["large", "small"]))
         model["friction_eps"] = draw(positive(1e-6, 1.0))
+        if model["kind"] == "full":
+            model["friction_smoothing"] = draw(st.sampled_from(K.FRICTION_SMOOTHINGS))
         model["phi_max"] = draw(st.floats(0.1, math.pi, allow_nan=False))
         fields = draw(st.lists(st.sampled_from(K.RIG_FIELDS), unique=True, max_size=3))
         if fields:

@@ -50,15 +50,18 @@ def _metrics(model, p, y0, g, dt, t_end=20.0, law="feedback", **kw):
     return K.integrate_metrics(model, K.Controller(law), y0, p, g, dt=dt, t_end=t_end, **kw)
 
 
-def test_metrics_converge_as_dt_and_friction_width_shrink():
+@pytest.mark.parametrize("smoothing", K.FRICTION_SMOOTHINGS)
+def test_metrics_converge_as_dt_and_friction_width_shrink(smoothing):
     """At the default settings (dt = 1e-3, friction_eps = 1e-3) the metrics of the Fig. 13
-    cases converge as dt and friction_eps shrink together; the sequence of changes falls."""
+    cases converge as dt and friction_eps shrink together; the sequence of changes falls.
+    Both smooth signs (tanh, algebraic) tend to sgn and so converge."""
     seq = [(4e-3, 4e-3), (2e-3, 2e-3), (1e-3, 1e-3), (5e-4, 5e-4), (2.5e-4, 2.5e-4)]
+    model = K.full_model(smoothing)
     rows = []
     for dt, eps in seq:
         p = K.model_params(K.PRESETS["small"], friction_eps=eps)
         y0 = K.state_from_epd(jnp.full(3, 30.0), jnp.full(3, 0.02), FIG13_DELTA, 0.0, p.Omega)
-        m = _metrics(K.FULL, p, y0, K.Gains(i0=0.35), dt)
+        m = _metrics(model, p, y0, K.Gains(i0=0.35), dt)
         rows.append(np.concatenate([m["t_reach"], m["E_reach"], m["P_min"]]))
     rows = np.array(rows)
     changes = np.abs(np.diff(rows, axis=0)).max(axis=1)
@@ -67,6 +70,51 @@ def test_metrics_converge_as_dt_and_friction_width_shrink():
     # the default settings are within 1 % of the finest in t_reach
     np.testing.assert_allclose(rows[2][:3], rows[-1][:3], rtol=0.01)
     assert changes[-1] < 0.25 * changes[0]
+
+
+def test_algebraic_smooth_sign_keeps_the_labels_of_tanh(small):
+    """model.friction_smoothing = "algebraic" (v / sqrt(v^2 + eps^2), cheaper than tanh)
+    changes the friction by O((eps/v)^2) away from v = 0: on 1024 random closed-loop starts
+    the success labels agree with tanh's on >= 99 % of the points and the localization times
+    of the points both reach agree within 10 ms on >= 99 % of them."""
+    rng = np.random.default_rng(2)
+    n = 1024
+    y0 = K.state_from_epd(rng.uniform(5, 40, n), rng.uniform(-0.9, 0.9, n),
+                          rng.uniform(0, 2 * np.pi, n), 0.0, small.Omega)  # fmt: skip
+    g = K.Gains(i0=jnp.asarray(rng.uniform(0.05, 0.5, n)))
+    out = {
+        s: _metrics(K.full_model(s), small, y0, g, dt=1e-3, t_end=8.0)
+        for s in K.FRICTION_SMOOTHINGS
+    }
+    a, b = out["tanh"], out["algebraic"]
+    assert 0.3 < a["success"].mean() < 0.95
+    agree = np.mean(a["success"] == b["success"])
+    assert agree >= 0.99, agree
+    both = np.isfinite(a["t_reach"]) & np.isfinite(b["t_reach"])
+    assert both.sum() > n // 2
+    assert np.mean(np.abs(a["t_reach"] - b["t_reach"])[both] < 0.01) >= 0.99
+    assert not np.array_equal(a["t_reach"][both], b["t_reach"][both])  # really another field
+    with pytest.raises(ValueError, match="'erf'"):
+        K.full_model("erf")
+
+
+def test_friction_smoothing_of_the_config_reaches_the_integrator():
+    from sweep.batch import Problem, evaluate_points
+    from sweep.config import config_from_dict
+
+    base = {"integrator": {"t_end": 1.0}, "control": {"law": "feedback"}}
+    pts = {k: np.array(v) for k, v in dict(E0=[30.0, 12.0], P0=[0.02, 0.4], Delta0=[3.1, 1.0],
+                                             i0=[0.35, 0.2], eta=[0.2, 0.2]).items()}  # fmt: skip
+    got = {}
+    for s in K.FRICTION_SMOOTHINGS:
+        cfg = config_from_dict({**base, "model": {"friction_smoothing": s}})
+        assert Problem.from_config(cfg).model is K.full_model(s)
+        got[s] = evaluate_points(cfg, pts)
+    p = K.model_params(K.PRESETS["small"], 1e-3)
+    y0 = K.state_from_epd(pts["E0"], pts["P0"], pts["Delta0"], 0.0, p.Omega)
+    direct = _metrics(K.FULL_ALGEBRAIC, p, y0, K.Gains(i0=jnp.asarray(pts["i0"])), 1e-3, 1.0)
+    np.testing.assert_array_equal(got["algebraic"]["P_min"], direct["P_min"])
+    assert not np.array_equal(got["algebraic"]["P_min"], got["tanh"]["P_min"])
 
 
 def _mixed_batch(p):

@@ -43,6 +43,7 @@ import kernels as K
 
 __all__ = [
     "PEERS",
+    "Q_FORMS",
     "BenchProblem",
     "PeerResult",
     "diffrax_adaptive",
@@ -300,9 +301,15 @@ def labels_from_samples(phi1, v1, phi2, v2, prob: BenchProblem, valid_len=None) 
 # -- (a) hand-fused JAX -----------------------------------------------------------------------
 
 
-def _jax_acc(p1, v1, p2, v2, g, c):
+#: how the JAX peers write Q = A12 / sqrt(A11 A22): "rsqrt" (A12 * rsqrt, what XLA makes of
+#: any a / sqrt(b); scalar code on AVX2) or "sqrt" (a divide by max(sqrt, floor): vectorized
+#: on every ISA, as the project writes it); each peer's rows take both, the best is its reference
+Q_FORMS = ("rsqrt", "sqrt")
+
+
+def _jax_acc(p1, v1, p2, v2, g, c, q="rsqrt"):
     """(dv1/dt, dv2/dt) of (6)-(7) + (22) in plain JAX, the folded constants ``c`` inlined;
-    the hand-fused loop and the diffrax peer share it (one JAX idiom)."""
+    the hand-fused loop and the diffrax peer share it (one JAX idiom). q: ``Q_FORMS``."""
     import jax
     import jax.numpy as jnp
 
@@ -310,7 +317,11 @@ def _jax_acc(p1, v1, p2, v2, g, c):
     A11 = v1 * v1 + W2 * p1 * p1  # 2 E11 of (9)
     A22 = v2 * v2 + W2 * p2 * p2
     A12 = v1 * v2 + W2 * p1 * p2
-    Q = jnp.clip(A12 * jax.lax.rsqrt(jnp.maximum(A11 * A22, 4e-300)), -1.0, 1.0)
+    if q == "rsqrt":
+        Q = A12 * jax.lax.rsqrt(jnp.maximum(A11 * A22, 4e-300))
+    else:
+        Q = A12 / jnp.maximum(jnp.sqrt(A11 * A22), 2e-150)
+    Q = jnp.clip(Q, -1.0, 1.0)
     gq = g * Q
     dv = v1 - v2
     dp = p1 - p2
@@ -321,11 +332,11 @@ def _jax_acc(p1, v1, p2, v2, g, c):
     return -W2 * p1 - f1, -W2 * p2 - f2
 
 
-def _jax_rk4(y, g, c, h):
+def _jax_rk4(y, g, c, h, q="rsqrt"):
     """One classic RK4 step of (6)-(7) + (22) on four (B,) arrays, the vector field inlined."""
 
     def acc(p1, v1, p2, v2):
-        return _jax_acc(p1, v1, p2, v2, g, c)
+        return _jax_acc(p1, v1, p2, v2, g, c, q)
 
     p1, v1, p2, v2 = y
     hh = 0.5 * h
@@ -345,13 +356,13 @@ def _jax_rk4(y, g, c, h):
     )
 
 
-def _jax_label_step(prob: BenchProblem, carry, g, E0):
+def _jax_label_step(prob: BenchProblem, carry, g, E0, q="rsqrt"):
     """One step plus the minimal label logic, in the 2E scale (no division)."""
     import jax.numpy as jnp
 
     y, act, rea, fail = carry
     W2 = prob.Omega * prob.Omega
-    yn = _jax_rk4(y, g, prob.consts, prob.dt)
+    yn = _jax_rk4(y, g, prob.consts, prob.dt, q)
     p1, v1, p2, v2 = yn
     A11 = v1 * v1 + W2 * p1 * p1
     A22 = v2 * v2 + W2 * p2 * p2
@@ -381,7 +392,7 @@ def _jax_init(prob: BenchProblem, y):
 
 
 @cache
-def _jax_fused_fn(prob: BenchProblem, early_exit: bool, block: int):
+def _jax_fused_fn(prob: BenchProblem, early_exit: bool, block: int, q: str = "rsqrt"):
     import jax
 
     n_steps = prob.n_steps
@@ -391,7 +402,7 @@ def _jax_fused_fn(prob: BenchProblem, early_exit: bool, block: int):
         @partial(jax.jit, donate_argnums=(0,))
         def run(y, g):
             carry, E0 = _jax_init(prob, y)
-            body = lambda n, c: _jax_label_step(prob, c, g, E0)  # noqa: E731
+            body = lambda n, c: _jax_label_step(prob, c, g, E0, q)  # noqa: E731
             y, _, rea, fail = jax.lax.fori_loop(0, n_steps, body, carry)
             return y, rea & ~fail, n_steps
 
@@ -402,7 +413,7 @@ def _jax_fused_fn(prob: BenchProblem, early_exit: bool, block: int):
     @partial(jax.jit, donate_argnums=(0,))
     def run_ee(y, g):
         carry, E0 = _jax_init(prob, y)
-        inner = lambda k, c: _jax_label_step(prob, c, g, E0)  # noqa: E731
+        inner = lambda k, c: _jax_label_step(prob, c, g, E0, q)  # noqa: E731
 
         def cond(s):
             return (s[0] < n_steps) & s[1][1].any()
@@ -416,18 +427,21 @@ def _jax_fused_fn(prob: BenchProblem, early_exit: bool, block: int):
     return run_ee
 
 
-def jax_fused(y0, i0, prob: BenchProblem, *, early_exit: bool = False, block: int = 100):
-    """jax_fused(y0, i0, prob, early_exit=False, block=100) -> PeerResult.
+def jax_fused(
+    y0, i0, prob: BenchProblem, *, early_exit: bool = False, block: int = 100, q: str = "rsqrt"
+):
+    """jax_fused(y0, i0, prob, early_exit=False, block=100, q="rsqrt") -> PeerResult.
 
     Hand-fused batched RK4 in plain JAX: one jitted loop over steps, the vector field inlined
     on four (B,) arrays, the input buffers donated. ``early_exit`` runs a ``while_loop`` over
     blocks of ``block`` steps (block divides the step count) that leaves once no trajectory is
-    undecided; otherwise a ``fori_loop`` over every step. steps = B x steps executed.
+    undecided; otherwise a ``fori_loop`` over every step. steps = B x steps executed. q: how
+    Q is written (``Q_FORMS``).
     """
     import jax
     import jax.numpy as jnp
 
-    fn = _jax_fused_fn(prob, bool(early_exit), int(block))
+    fn = _jax_fused_fn(prob, bool(early_exit), int(block), q)
     y = tuple(jnp.array(y0[k], jnp.float64) for k in range(4))
     y, lab, n = jax.block_until_ready(fn(y, jnp.asarray(i0, jnp.float64)))
     return PeerResult(np.asarray(lab), int(n) * y0.shape[1], np.stack([np.asarray(a) for a in y]))
@@ -447,7 +461,7 @@ def jax_fused_step_cost(prob: BenchProblem, lanes: int = 1024) -> dict[str, floa
 # -- (b) diffrax -----------------------------------------------------------------------------
 
 
-def _jax_field(prob: BenchProblem):
+def _jax_field(prob: BenchProblem, q: str = "rsqrt"):
     """f(t, y, i0) -> dy/dt on one state y (4,), for diffrax (the hand-fused loop's field)."""
     import jax.numpy as jnp
 
@@ -455,7 +469,7 @@ def _jax_field(prob: BenchProblem):
 
     def f(t, y, g):
         p1, v1, p2, v2 = y[0], y[1], y[2], y[3]
-        a1, a2 = _jax_acc(p1, v1, p2, v2, g, c)
+        a1, a2 = _jax_acc(p1, v1, p2, v2, g, c, q)
         return jnp.stack([v1, a1, v2, a2])
 
     return f
@@ -481,14 +495,16 @@ def _diffrax_rk4():
 
 
 @cache
-def _diffrax_fn(prob: BenchProblem, adaptive: bool, save_dt: float, rtol: float, atol: float):
+def _diffrax_fn(
+    prob: BenchProblem, adaptive: bool, save_dt: float, rtol: float, atol: float, q: str = "rsqrt"
+):
     import diffrax as dfx
     import jax
     import jax.numpy as jnp
 
     n_save = K.n_steps_for(save_dt, prob.t_end)
     ts = jnp.linspace(0.0, prob.t_end, n_save + 1)
-    term = dfx.ODETerm(_jax_field(prob))
+    term = dfx.ODETerm(_jax_field(prob, q))
     if adaptive:
         solver = dfx.Tsit5()
         ctrl = dfx.PIDController(rtol=rtol, atol=atol)
@@ -517,20 +533,23 @@ def _diffrax_fn(prob: BenchProblem, adaptive: bool, save_dt: float, rtol: float,
     return jax.jit(jax.vmap(one))
 
 
-def _diffrax_run(y0, i0, prob, adaptive, save_dt, rtol, atol):
+def _diffrax_run(y0, i0, prob, adaptive, save_dt, rtol, atol, q="rsqrt"):
     import jax
     import jax.numpy as jnp
 
-    fn = _diffrax_fn(prob, adaptive, float(save_dt), float(rtol), float(atol))
+    fn = _diffrax_fn(prob, adaptive, float(save_dt), float(rtol), float(atol), q)
     ys, nsteps, ok = jax.block_until_ready(fn(jnp.asarray(y0.T), jnp.asarray(i0)))
     ys = np.asarray(ys)  # (B, T, 4)
     lab = labels_from_samples(*(ys[:, :, k].T for k in range(4)), prob) & np.asarray(ok)
     return PeerResult(lab, int(np.asarray(nsteps).sum()), None)
 
 
-def diffrax_fixed(y0, i0, prob: BenchProblem, *, save_dt: float = 0.01) -> PeerResult:
-    """jax.vmap over diffrax.diffeqsolve with classic RK4 at dt; label from P every save_dt."""
-    return _diffrax_run(y0, i0, prob, False, save_dt, 0.0, 0.0)
+def diffrax_fixed(
+    y0, i0, prob: BenchProblem, *, save_dt: float = 0.01, q: str = "rsqrt"
+) -> PeerResult:
+    """jax.vmap over diffrax.diffeqsolve with classic RK4 at dt; label from P every save_dt;
+    q: how Q is written (``Q_FORMS``)."""
+    return _diffrax_run(y0, i0, prob, False, save_dt, 0.0, 0.0, q)
 
 
 def diffrax_adaptive(
@@ -891,7 +910,9 @@ def scipy_ivp(
 PEERS = {
     "jax_fused": (jax_fused, "fixed"),
     "jax_fused_ee": (partial(jax_fused, early_exit=True), "fixed"),
+    "jax_fused_sqrt": (partial(jax_fused, q="sqrt"), "fixed"),
     "diffrax_fixed": (diffrax_fixed, "sampled"),
+    "diffrax_fixed_sqrt": (partial(diffrax_fixed, q="sqrt"), "sampled"),
     "diffrax_adaptive": (diffrax_adaptive, "adaptive"),
     "numba_prange": (numba_prange, "fixed"),
     "numpy_vec": (numpy_vec, "fixed"),

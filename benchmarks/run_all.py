@@ -62,12 +62,22 @@ ROWS: dict[str, tuple[str, int | None, int | None, int, str]] = {
     "jax_fused_1core": ("jax_fused", None, None, 1, BEST),
     "jax_fused_ee": ("jax_fused_ee", None, None, 2, BEST),
     "jax_fused_w256": ("jax_fused", None, None, 2, W256),
+    "jax_fused_sqrt": ("jax_fused_sqrt", None, None, 2, BEST),
     "diffrax_fixed": ("diffrax_fixed", 256, 32, 2, ""),
+    "diffrax_fixed_sqrt": ("diffrax_fixed_sqrt", 256, 32, 2, ""),
     "diffrax_fixed_b64": ("diffrax_fixed", 64, 16, 2, ""),
     "diffrax_adaptive": ("diffrax_adaptive", 64, 8, 2, ""),
     "numba_prange": ("numba_prange", None, None, 2, ""),
     "numpy_vec": ("numpy_vec", 512, 64, 2, ""),
     "scipy_ivp": ("scipy_ivp", 8, 2, 2, ""),
+}
+
+#: peer -> the target peer whose reference it may be (its variants: early exit, Q written as
+#: sqrt and divide, peers.Q_FORMS): each target compares with the fastest of them
+FAMILY = {
+    "jax_fused_ee": "jax_fused",
+    "jax_fused_sqrt": "jax_fused",
+    "diffrax_fixed_sqrt": "diffrax_fixed",
 }
 
 #: the rows of a smoke run: one per peer
@@ -372,11 +382,15 @@ class Comparison:
         return r["B"] * self.n_steps / statistics.median(walls or r["walls"])
 
     def reference(self, peer: str) -> str | None:
-        """The fastest 2-core row of ``peer`` (the peer at its best on this CPU), or None."""
+        """The fastest 2-core row of ``peer`` or of its variants (``FAMILY``): the peer at its
+        best on this CPU, or None."""
         names = [
             n
             for n, r in self.rows.items()
-            if self.ok(n) and r["peer"] == peer and r["cores"] == 2 and n != "project"
+            if self.ok(n)
+            and FAMILY.get(r["peer"], r["peer"]) == peer
+            and r["cores"] == 2
+            and n != "project"
         ]
         return max(names, key=self.rate, default=None)
 

@@ -156,6 +156,13 @@ def test_comparison_takes_each_peer_at_its_best():
     assert c.reference("jax_fused") == "jax_fused_w256"
     assert c.ratios == pytest.approx({"jax_fused": 1.5, "numba_prange": 0.5})
     assert c.reference("scipy_ivp") is None
+    # a variant of the peer (Q by sqrt and divide) that is faster still takes over
+    rows["jax_fused_sqrt"] = row("jax_fused_sqrt", 100, [1.2])
+    rows["diffrax_fixed_sqrt"] = row("diffrax_fixed_sqrt", 10, [0.5])
+    c = run_all.Comparison(m, 1000, rows)
+    assert c.reference("jax_fused") == "jax_fused_sqrt"
+    assert c.reference("diffrax_fixed") == "diffrax_fixed_sqrt"
+    assert c.ratios["jax_fused"] == pytest.approx(1.2)
 
 
 def test_peers_take_the_configs_rig_coil_resistance_included():

@@ -51,6 +51,7 @@ def _fixed_peers():
     peers = {
         "jax_fused": PB.jax_fused,
         "jax_fused_ee": lambda y, i, p: PB.jax_fused(y, i, p, early_exit=True, block=50),
+        "jax_fused_sqrt": lambda y, i, p: PB.jax_fused(y, i, p, q="sqrt"),
         "numpy_vec": PB.numpy_vec,
     }
     try:
@@ -150,6 +151,6 @@ def test_labels_from_samples_semantics():
 def test_diffrax_labels_match_project(case, margins):
     pytest.importorskip("diffrax")
     prob, y0, i0, _, labels = case
-    for fn in (PB.diffrax_fixed, PB.diffrax_adaptive):
+    for fn in (PB.diffrax_fixed, PB.PEERS["diffrax_fixed_sqrt"][0], PB.diffrax_adaptive):
         r = fn(y0, i0, prob)
         _assert_labels(r.labels, labels, margins, HAIR_SAMPLED)

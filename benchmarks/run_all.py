@@ -518,6 +518,11 @@ def build_report(c: Comparison) -> str:
             return f"{sw['B'] * n_steps / net / 1e6:.2f}" if net > 0.1 * wall else "n/a"
 
         cw, cw_max = cold / warm, st["cold_over_warm"]
+        per = [c_ / w_ for c_, w_ in zip(sw.get("cold_walls", []), sw.get("warm_walls", []),
+                                         strict=True)]  # fmt: skip
+        cw_range = (
+            f" [{min(per):.2f}-{max(per):.2f}] over {len(per)} rounds" if len(per) > 1 else ""
+        )
         if sw["B"] == 16384:
             cw_txt = f"target <= {cw_max:g} at 16k points: {'yes' if cw <= cw_max else 'NO'}"
         else:
@@ -525,13 +530,14 @@ def build_report(c: Comparison) -> str:
         L += [
             "",
             f"`sweep run`: {sw['B']} grid points, {sw['workers']} local workers (one core each), "
-            f"chunk_points {sw['chunk']}, the workers' compilation cache in a fresh directory: "
+            f"chunk_points {sw['chunk']}, the workers' compilation cache in a fresh directory "
+            f"(medians of {len(sw.get('cold_walls', [cold]))} rounds): "
             f"{cold:.2f} s end to end cold ({sw['B'] * n_steps / cold / 1e6:.2f} M traj-steps/s), "
             f"{warm:.2f} s warm, the same command again ({sw['B'] * n_steps / warm / 1e6:.2f} M "
-            f"traj-steps/s); cold / warm = {cw:.2f} ({cw_txt}). Fixed costs "
+            f"traj-steps/s); cold / warm = {cw:.2f}{cw_range} ({cw_txt}). Fixed costs "
             f"(the same grid at t_end = 10 dt: start-up, dask, compile, store): {fixed:.2f} s "
             f"cold, {fixed_w:.2f} s warm; marginal rate {marginal(cold, fixed)} M traj-steps/s "
-            f"cold, {marginal(warm, fixed_w)} warm. Other load during the cold run: "
+            f"cold, {marginal(warm, fixed_w)} warm. Most other load during a run: "
             f"{sw['other_cores']:.2f} cores. Labels vs the project's integrator on the same grid "
             f"points: {sw.get('agree_txt', 'n/a')} (warm run: {sw.get('warm_agree_txt', 'n/a')}).",
         ]
@@ -713,15 +719,21 @@ def specs(args, machine: H.Machine) -> list[dict]:
 
 
 def run_sweep(args, n: int, out_dir: Path) -> dict:
-    """`sweep run` on the benchmark config at n points: cold then warm (the same command on the
-    same compilation cache), then the fixed costs (the same grid at t_end = 10 dt) alike."""
+    """`sweep run` on the benchmark config at n points, ``--sweep-rounds`` times: cold then warm
+    (the same command on the same compilation cache), each round after the machine went quiet;
+    then the fixed costs (the same grid at t_end = 10 dt) alike, once. Walls: medians."""
     chunk = args.chunk_points or (64 if args.quick else 4096)
     out_dir.mkdir(parents=True, exist_ok=True)
     sweep_cfg = out_dir / "sweep.toml"
     sweep_cfg.write_text(bench_config_text(n, args.t_end, args.dt, chunk, 2))
     env = H.child_env(isa=args.isa)
     kw = dict(sets=args.sets, workers=2, env=env)
-    cold, warm = H.sweep_cold_warm(sweep_cfg, out_dir, tag="sweep", **kw)
+    colds, warms = [], []
+    for k in range(args.sweep_rounds):
+        H.wait_quiet(args.max_other_load, args.quiet_timeout)
+        cold, warm = H.sweep_cold_warm(sweep_cfg, out_dir / f"round{k}", tag="sweep", **kw)
+        colds.append(cold)
+        warms.append(warm)
     fixed = [*args.sets, f"integrator.t_end={10 * args.dt!r}"]
     fcold, fwarm = H.sweep_cold_warm(sweep_cfg, out_dir, tag="fixed", **dict(kw, sets=fixed))
     return dict(
@@ -730,14 +742,16 @@ def run_sweep(args, n: int, out_dir: Path) -> dict:
         chunk=chunk,
         workers=2,
         config=str(sweep_cfg),
-        cold_wall=cold.wall,
-        warm_wall=warm.wall,
+        cold_walls=[r.wall for r in colds],
+        warm_walls=[r.wall for r in warms],
+        cold_wall=statistics.median(r.wall for r in colds),
+        warm_wall=statistics.median(r.wall for r in warms),
         fixed_cold_wall=fcold.wall,
         fixed_warm_wall=fwarm.wall,
-        other_cores=cold.run.other_cores,
-        cpu_s=cold.run.cpu_s,
-        labels=_store_labels(cold),
-        warm_labels=_store_labels(warm),
+        other_cores=max(r.run.other_cores for r in colds + warms),
+        cpu_s=colds[0].run.cpu_s,
+        labels=_store_labels(colds[0]),
+        warm_labels=_store_labels(warms[-1]),
     )
 
 
@@ -775,6 +789,9 @@ def main(argv=None) -> int:
     )
     ap.add_argument("--no-sweep", action="store_true", help="skip `sweep run`")
     ap.add_argument(
+        "--sweep-rounds", type=int, help="cold + warm `sweep run` pairs (default 3; 1 quick)"
+    )
+    ap.add_argument(
         "--max-other-load",
         type=float,
         default=0.3,
@@ -790,6 +807,7 @@ def main(argv=None) -> int:
     quick = "t_end 2 s, small batches, one row per peer"
     args = H.parse_args(ap, argv, quick=quick, t_end=(20.0, 2.0), repeats=(2, 1))
     args.rounds = args.rounds or (1 if args.quick else 3)
+    args.sweep_rounds = args.sweep_rounds or (1 if args.quick else 3)
     if args.quiet_timeout is None:
         args.quiet_timeout = 0.0 if args.quick else 120.0
     if args.retries is None:

@@ -429,6 +429,36 @@ def test_compile_cache_cold_warm_and_off_give_identical_data(work, cfg, referenc
         assert_same_data(reference, store)
 
 
+def test_one_compiled_program_serves_every_config_of_a_model_and_law():
+    """Rig, friction width, thresholds and grid values are runtime arguments: chunks of other
+    configs of the same model and law (and chunk size and step: dt is a constant of the
+    compiled loop, as metric records see it) trace to the programs already compiled, so a
+    persistent cache filled by one config serves the next."""
+    from kernels import _integrate as I
+
+    def chunk(**model_and_success):
+        base = {
+            "model": {"magnets": "small", "friction_eps": 1e-3},
+            "control": {"law": "feedback"},
+            "integrator": {"t_end": 0.6},
+            "success": {},
+            "grid": {"E0": [10.0, 30.0], "P0": [-0.5, 0.4], "Delta0": 2.0, "i0": [0.1, 0.3]},
+        }
+        for k, v in model_and_success.items():
+            base[k] = {**base[k], **v}
+        from sweep.config import config_from_dict
+
+        cfg = config_from_dict(base)
+        evaluate_points(cfg, Grid.from_config(cfg).points(0), pad_to=64)
+
+    chunk()
+    counts = (I._init._cache_size(), I._advance._cache_size(), I._take_lanes._cache_size())
+    chunk(model={"magnets": "large", "friction_eps": 5e-4})
+    chunk(success={"s_reach": 0.8, "s_hold": 0.4, "e_floor": 0.05})
+    chunk(grid={"E0": [5.0, 6.0], "P0": [0.1, 0.2], "Delta0": 1.0, "i0": [0.05, 0.5]})
+    assert (I._init._cache_size(), I._advance._cache_size(), I._take_lanes._cache_size()) == counts
+
+
 def test_pin_process_pins_every_thread_including_xla_s(tmp_path):
     if not hasattr(os, "sched_setaffinity"):
         pytest.skip("no sched_setaffinity on this platform")

@@ -9,6 +9,7 @@ from __future__ import annotations
 
 from dataclasses import dataclass
 
+import jax
 import jax.numpy as jnp
 import numpy as np
 
@@ -127,6 +128,12 @@ def thresholds(cfg: Config) -> K.Thresholds:
     )
 
 
+#: kernels.model_params in one compiled call: op by op, each of its operations compiles a
+#: program of its own on a worker's first chunk (benchmarks/RESULTS.md); the same values (the
+#: rig's numbers are arguments, never folded at compile time)
+_model_params = jax.jit(K.model_params)
+
+
 def evaluate_points(
     cfg: Config,
     points: dict[str, np.ndarray],
@@ -177,7 +184,7 @@ def evaluate_points(
     }
     pts = {k: jnp.asarray(v, prob.dtype) for k, v in pts.items()}
     rig = rig_params(cfg, pts)
-    params = K.model_params(rig, cfg.model.friction_eps)
+    params = _model_params(rig, cfg.model.friction_eps)
     y0 = prob.model.from_epd(pts["E0"], pts["P0"], pts["Delta0"], params)
     kw.setdefault("early_exit", cfg.integrator.early_exit)
     out = K.integrate_metrics(

@@ -25,8 +25,10 @@ FLAGS = (Path("/proc/cpuinfo").read_text() if Path("/proc/cpuinfo").exists() els
 CHILD = """
 import sys
 import numpy as np
-import jax.numpy as jnp
 import kernels as K
+
+K.configure_jax()  # the entry point's setup: float64, the CPU's XLA flags
+import jax.numpy as jnp
 
 p = K.model_params(K.PRESETS["small"], 1e-3)
 rng = np.random.default_rng(3)
@@ -35,6 +37,7 @@ y0 = K.state_from_epd(rng.uniform(5, 40, n), rng.uniform(-0.9, 0.9, n),
                       rng.uniform(0, 2 * np.pi, n), 0.0, p.Omega)
 g = K.Gains(i0=jnp.asarray(rng.uniform(0.05, 0.5, n)), eta=0.2)
 m = K.integrate_metrics(K.FULL, K.Controller("feedback_decay"), y0, p, g, dt=1e-3, t_end=3.0)
+assert m["t_reach"].dtype == np.float64
 np.savez(sys.argv[1], **m)
 """
 

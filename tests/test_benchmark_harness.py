@@ -220,6 +220,7 @@ def test_engine_overhead_baseline_counts_the_averaged_models_steps():
         "bench_memory.py",
         "bench_engine_overhead.py",
         "bench_averaged.py",
+        "bench_step_cost.py",
     ],
 )
 def test_every_benchmark_script_runs_quick(script, tmp_path):
@@ -248,3 +249,20 @@ def test_compare_runs_a_peer_set_in_one_process_under_an_isa_limit():
     assert all(len(r["round_walls"]) == 2 for r in c.rows.values())
     assert all(a["agree"] == 1.0 for a in c.agree.values())
     assert "| numba_prange (numba_prange) |" in c.markdown()
+
+
+def test_peak_is_cores_lanes_fma_units_and_clock():
+    zen1 = H.Machine.current(env={}, cpuinfo=ZEN1)
+    xeon = H.Machine.current(env={}, cpuinfo=XEON)
+    p1 = H.peak_gflops(zen1, 2.0, cores=2)
+    assert (p1["lanes"], p1["fma_units"]) == (2, 2)  # 128-bit units: 2 float64 lanes
+    assert p1["gflops"] == pytest.approx(2 * 2 * 2 * 2 * 2.0)
+    px = H.peak_gflops(xeon, 3.0, cores=1)
+    assert px["lanes"] == 8 and px["gflops"] == pytest.approx(8 * 2 * 2 * 3.0)
+    assert "GFLOP/s" in px["text"]
+
+
+def test_clock_from_a_dependent_integer_chain_is_plausible():
+    pytest.importorskip("numba")
+    ghz = H.measure_clock_ghz(n=10**7, repeats=3)
+    assert 0.5 < ghz < 7.0, ghz

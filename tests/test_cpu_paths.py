@@ -81,11 +81,12 @@ def test_observation_is_sqrt_and_divide_on_every_cpu():
 @pytest.mark.skipif("avx2" not in FLAGS or "fma" not in FLAGS, reason="needs AVX2 and FMA")
 def test_every_isa_path_gives_the_default_metrics_bit_for_bit(tmp_path):
     """The host's default path against the code an AVX2-only CPU runs (the ISA limited to
-    AVX2) and, on an AVX-512 host, 256-bit against 512-bit vectors: identical metrics."""
+    AVX2) and, on an AVX-512 host (512-bit vectors by default), 256-bit vectors: identical
+    metrics."""
     default = _metrics_in_child(tmp_path, "default", None)
     paths = {"AVX2": "--xla_cpu_max_isa=AVX2"}
-    if "avx512f" in FLAGS:
-        paths["AVX-512, 512-bit vectors"] = "--xla_cpu_prefer_vector_width=512"
+    if "avx512f" in FLAGS:  # the default there asks for 512-bit vectors (kernels.xla_cpu_flags)
+        assert "--xla_cpu_prefer_vector_width=512" in K.xla_cpu_flags(FLAGS)
         paths["AVX-512, 256-bit vectors"] = "--xla_cpu_prefer_vector_width=256"
     assert default["success"].any() and not default["success"].all()
     for name, flags in paths.items():

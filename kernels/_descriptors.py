@@ -11,6 +11,8 @@ from typing import NamedTuple
 import jax.numpy as jnp
 from jax import Array
 
+from ._xla_math import divisor_sqrt
+
 
 class EnergyMatrix(NamedTuple):
     """The energy matrix (9): its entries E11, E12, E22 in rad^2/s^2, arrays of one shape."""
@@ -51,6 +53,10 @@ def epq_from_energy_matrix(m: EnergyMatrix) -> tuple[Array, Array, Array]:
     E = E11 + E22, P = (E11 - E22)/E, Q = E12/sqrt(E11 E22). Q is clipped to [-1, 1] and finite
     for a pendulum at rest (E11 E22 is floored at the smallest normal number of its dtype).
 
+    The floor is applied after the square root (``divisor_sqrt``: the same value, sqrt being
+    monotonic), so that XLA compiles a correctly rounded sqrt and divide on every CPU instead
+    of its rsqrt (scalar on AVX2, approximate on AVX-512).
+
     Parameters
     ----------
     m : EnergyMatrix
@@ -64,8 +70,7 @@ def epq_from_energy_matrix(m: EnergyMatrix) -> tuple[Array, Array, Array]:
     """
     E = m.E11 + m.E22
     P = (m.E11 - m.E22) / E
-    prod = m.E11 * m.E22
-    Q = m.E12 / jnp.sqrt(jnp.maximum(prod, jnp.finfo(jnp.result_type(prod)).tiny))
+    Q = m.E12 / divisor_sqrt(m.E11 * m.E22)
     return E, P, jnp.clip(Q, -1.0, 1.0)
 
 

@@ -237,7 +237,8 @@ class RigOverrides(_Strict):
 class ModelSection(_Strict):
     """[model]: ``kind`` ("full" (6)-(7) or "averaged"), ``averaged_form`` ("envelope",
     regular at P = +-1, or "epd", (17)), ``magnets`` (Table 2 preset), ``friction_eps``
-    (rad/s), ``phi_max`` (rad), ``p_singular`` (status 3 of the epd form), ``params``."""
+    (rad/s), ``friction_smoothing`` (the full model's smooth sign: "tanh" or "algebraic"),
+    ``phi_max`` (rad), ``p_singular`` (status 3 of the epd form), ``params``."""
 
     kind: Literal["full", "averaged"] = key(
         "full", doc="full model (6)-(7), or the averaged model (17) (leading-order averaging)"
@@ -250,7 +251,16 @@ class ModelSection(_Strict):
     )
     magnets: Literal["large", "small"] = key("small", doc="Table 2 preset of the rig")
     friction_eps: float = key(
-        1e-3, gt=0, units="rad s-1", doc="width of the smooth sgn = tanh(v / friction_eps)"
+        1e-3, gt=0, units="rad s-1",
+        doc="width of the smooth sgn (tanh(v / eps) or v / sqrt(v^2 + eps^2))",
+    )  # fmt: skip
+    #: the smooth sign of width friction_eps replacing sgn in (7) (kernels.smooth_sgn):
+    #: tanh(v/eps), or the cheaper v/sqrt(v^2 + eps^2); the averaged forms have their own
+    #: averaged friction direction and take only the default
+    friction_smoothing: Literal[K.FRICTION_SMOOTHINGS] = key(
+        K.FRICTION_SMOOTHINGS[0],
+        doc="smooth sign of the full model's friction: tanh(v / eps) or the algebraic "
+        "v / sqrt(v^2 + eps^2) (a sqrt and divide, cheaper on AVX2); full model only",
     )
     phi_max: float = key(
         1.2, gt=0, le=math.pi, units="rad",
@@ -260,6 +270,16 @@ class ModelSection(_Strict):
         0.999, gt=0, lt=1, doc="|P| where the (E, P, Delta) form stops (status 3)"
     )
     params: RigOverrides = key(RigOverrides(), doc="Table 2/Table 1 values replacing the preset's")
+
+    @model_validator(mode="after")
+    def _smoothing_of_the_full_model(self):
+        if self.kind != "full" and self.friction_smoothing != K.FRICTION_SMOOTHINGS[0]:
+            raise ValueError(
+                f"model.friction_smoothing = {self.friction_smoothing!r} applies to the full "
+                f"model only (model.kind = 'full'); the averaged forms take "
+                f"{K.FRICTION_SMOOTHINGS[0]!r}"
+            )
+        return self
 
     @property
     def form(self) -> str:

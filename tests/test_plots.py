@@ -179,4 +179,5 @@ def test_default_output_next_to_the_store_and_other_variables(store, ds, tmp_pat
     ax = fig.axes[0]
     label = ax.get_xlabel()
     assert label.startswith("E0: initial excitation") and "[rad$^2$ s$^{-2}$]" in label
-    assert "mean t_reach over P0 (3 values), i0 (2 values)" in ax.get_title()
+    head = fig._suptitle.get_text()
+    assert "mean t_reach of successful points over P0 (3 values), i0 (2 values)" in head

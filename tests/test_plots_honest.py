@@ -22,6 +22,11 @@ from test_plots import make_store_dataset
 from sweep.plots import basin_map, basin_map_figure, map_notes
 
 
+def _title(fig) -> str:
+    """What a map figure says it shows (its suptitle, for one panel or several)."""
+    return fig._suptitle.get_text()
+
+
 @pytest.fixture(scope="module")
 def store(tmp_path_factory):
     path = tmp_path_factory.mktemp("honest") / "basin.zarr"
@@ -50,12 +55,12 @@ def test_averaging_is_in_the_title_and_warned_naming_the_gains(store, ds, tmp_pa
     assert "Delta0 (5 values), i0 (2 values)" in warning[0]
     assert "i0 is a control gain: the map mixes different controllers" in warning[0]
     assert "--sel Delta0=VALUE" in warning[0]
-    title = basin_map_figure(ds, basin_map(ds)).axes[0].get_title()
+    title = _title(basin_map_figure(ds, basin_map(ds)))
     assert title.splitlines()[0] == "success fraction over Delta0 (5 values), i0 (2 values)"
     # nothing averaged: no warning
     m = basin_map(ds, x="E0", y="Delta0", sel=["P0=0", "i0=0.35"])
     assert not [n for n in map_notes(ds, m) if n.startswith("warning")]
-    assert "over" not in basin_map_figure(ds, m).axes[0].get_title().splitlines()[0]
+    assert "over" not in _title(basin_map_figure(ds, m)).splitlines()[0]
 
 
 def test_an_axis_with_one_value_is_refused(store, tmp_path):
@@ -74,15 +79,15 @@ def test_a_nearest_selection_says_which_value_it_took(store, ds, tmp_path):
     assert proc.returncode == 0, proc.stderr
     assert "note: --sel i0=0.3 took i0 = 0.35 A, the nearest of 0.1, 0.35" in proc.stderr
     m = basin_map(ds, sel=["i0=0.3"])
-    title = basin_map_figure(ds, m).axes[0].get_title()
+    title = _title(basin_map_figure(ds, m))
     assert "i0 = 0.35 A (nearest to 0.3)" in title
-    exact = basin_map_figure(ds, basin_map(ds, sel=["i0=0.35"])).axes[0].get_title()
+    exact = _title(basin_map_figure(ds, basin_map(ds, sel=["i0=0.35"])))
     assert "i0 = 0.35 A" in exact and "nearest" not in exact
 
 
 def test_fixed_values_with_units_model_and_magnets_in_the_title(ds):
     m = basin_map(ds, x="E0", y="Delta0", sel=["P0=0.5", "i0=0.1"])
-    lines = basin_map_figure(ds, m).axes[0].get_title().splitlines()
+    lines = _title(basin_map_figure(ds, m)).splitlines()
     assert lines[1] == "at P0 = 0.5, i0 = 0.1 A, eta = 0.2 s$^2$ rad$^{-2}$"
     assert lines[2] == "full model, law feedback_decay, small magnets"
     assert lines[3] == "(5 points not done yet)"  # E0 = 5, P0 = 0.5 at i0 = 0.1
@@ -119,11 +124,13 @@ def test_title_and_dpi(store, ds, tmp_path):
     proc = _plot(store, tmp_path, "--dpi", "50", "--title", "My map", "-o", out)
     assert proc.returncode == 0, proc.stderr
     img = matplotlib.image.imread(out)
-    assert img.shape[:2] == (280, 350)  # 7.0 x 5.6 inches at 50 dpi (the default 120: 672 x 840)
-    assert img[..., :3].std() > 0.05
     fig = basin_map_figure(ds, basin_map(ds), title="My map")
-    assert fig._suptitle.get_text() == "My map"
-    assert fig.axes[0].get_title().startswith("success fraction over")  # still said
+    w, h = fig.get_size_inches()
+    assert img.shape[:2] == (round(50 * h), round(50 * w))  # the figure's inches at 50 dpi
+    assert img[..., :3].std() > 0.05
+    heading, *said = _title(fig).splitlines()
+    assert heading == "My map"
+    assert said[0].startswith("success fraction over")  # what the map shows is still said
     proc = _plot(store, tmp_path, "--dpi", "0", "-o", tmp_path / "zero.png")
     assert proc.returncode == 2 and "--dpi 0" in proc.stderr
     assert not (tmp_path / "zero.png").exists()

@@ -1,6 +1,7 @@
-"""`sweep plot STORE [--x DIM --y DIM] [--sel DIM=VALUE ...] [--var NAME] [--title TEXT]
-[--dpi N] [-o FIG]`: a basin map; what it averages over and the values --sel took are in
-its title and printed."""
+"""`sweep plot STORE [--x DIM --y DIM] [--sel DIM=VALUE ...] [--var NAME] [--facet DIM]
+[--no-compare] [--cost] [--title TEXT] [--dpi N] [-o FIG]`: basin maps and the control-cost
+view of a store; what a map averages over and the values --sel took are in its title and
+printed."""
 
 from __future__ import annotations
 
@@ -13,8 +14,8 @@ from . import Command, register_command
 
 def arguments(p: argparse.ArgumentParser) -> None:
     p.add_argument("store")
-    p.add_argument("--x", help="dimension on the x axis")
-    p.add_argument("--y", help="dimension on the y axis")
+    p.add_argument("--x", help="dimension on the x axis (default E0)")
+    p.add_argument("--y", help="dimension on the y axis (default the next one of several values)")
     p.add_argument(
         "--sel",
         action="append",
@@ -23,12 +24,31 @@ def arguments(p: argparse.ArgumentParser) -> None:
         help="pick one value of another dimension (nearest; the value taken is printed and "
         "in the title); repeatable",
     )
-    p.add_argument("--var", default="success", help="variable to map (default success)")
-    p.add_argument("--title", help="a heading above the map's own title")
+    p.add_argument(
+        "--var",
+        default="success",
+        help="variable to map (default success; t_reach and E_reach are shaded inside the "
+        "success region: the mean over successful points)",
+    )
+    p.add_argument("--facet", metavar="DIM", help="one panel per value of DIM, on one colour scale")
+    p.add_argument(
+        "--no-compare",
+        dest="compare",
+        action="store_false",
+        help="no free-vs-controlled panels (drawn by default when the store holds i0 = 0 "
+        "and i0 > 0 and i0 is neither an axis, a facet nor selected)",
+    )
+    p.add_argument(
+        "--cost",
+        action="store_true",
+        help="success rate against mean coil Joule energy of the successful points, per "
+        "gain setting (i0, eta, ...); --sel narrows the other dimensions",
+    )
+    p.add_argument("--title", help="a heading above the figure's own title")
     p.add_argument(
         "--dpi", type=float, default=120.0, help="resolution of a raster figure (default 120)"
     )
-    p.add_argument("-o", "--output", dest="out", help="PNG path (default next to the store)")
+    p.add_argument("-o", "--output", dest="out", help="figure path (default next to the store)")
 
 
 def handle(args: argparse.Namespace) -> int:
@@ -36,7 +56,18 @@ def handle(args: argparse.Namespace) -> int:
 
     from .._shared import atomic_write, check_figure_path
     from ..config import ConfigError, apply_overrides, config_from_dict
-    from ..plots import basin_map, basin_map_figure, map_notes, open_store
+    from ..plots import (
+        basin_map,
+        can_compare,
+        compare_figure,
+        compare_maps,
+        cost_figure,
+        cost_table,
+        facet_maps,
+        map_notes,
+        maps_figure,
+        open_store,
+    )
 
     if not 10 <= args.dpi <= 1200:
         raise ConfigError(f"--dpi {args.dpi:g}: allowed: 10 <= dpi <= 1200 (dots per inch)")
@@ -45,20 +76,44 @@ def handle(args: argparse.Namespace) -> int:
         text = ds.attrs.get("config", "")
         config_from_dict(apply_overrides(tomllib.loads(text) if text else {}, args.overrides))
         print("note: --set has no effect on a computed store; the figure reads the store as is")
-    m = basin_map(ds, x=args.x, y=args.y, sel=args.sel, var=args.var)
     store = Path(args.store)
-    if args.out:
-        out = Path(args.out)
-    else:
+    stem = store.name.removesuffix(".zarr")
+    if args.cost:
+        for flag in ("x", "y", "facet"):
+            if getattr(args, flag):
+                raise ConfigError(
+                    f"--{flag} {getattr(args, flag)!r}: --cost draws no map; drop one"
+                )
+        out = check_figure_path(args.out or store.with_name(f"{stem}.cost.png"), "-o")
+        fig = cost_figure(ds, cost_table(ds, args.sel))
+        if args.title:
+            fig.suptitle(args.title)
+        kind, notes = "cost", []
+    elif args.facet:
+        maps = facet_maps(ds, args.facet, x=args.x, y=args.y, sel=args.sel, var=args.var)
+        m = maps[0]
         axes = m.x if m.y is None else f"{m.x}-{m.y}"
-        out = store.with_name(f"{store.name.removesuffix('.zarr')}.{m.var}.{axes}.png")
-    check_figure_path(out, "-o")
-    fig = basin_map_figure(ds, m, title=args.title)
-    for line in map_notes(ds, m):
+        out = check_figure_path(
+            args.out or store.with_name(f"{stem}.{m.var}.{axes}.by-{args.facet}.png"), "-o"
+        )
+        fig = maps_figure(ds, maps, title=args.title)
+        kind, notes = f"{len(maps)} panels", map_notes(ds, m)
+    else:
+        m = basin_map(ds, x=args.x, y=args.y, sel=args.sel, var=args.var)
+        axes = m.x if m.y is None else f"{m.x}-{m.y}"
+        out = check_figure_path(args.out or store.with_name(f"{stem}.{m.var}.{axes}.png"), "-o")
+        if args.compare and can_compare(ds, m):
+            free, ctrl = compare_maps(ds, x=m.x, y=m.y, sel=args.sel, var=args.var)
+            fig = compare_figure(ds, free, ctrl, title=args.title)
+            kind, notes = "free vs controlled", map_notes(ds, ctrl)
+        else:
+            fig = maps_figure(ds, [m], title=args.title)
+            kind, notes = "map", map_notes(ds, m)
+    for line in notes:
         print(f"sweep plot: {line}", file=sys.stderr)
     atomic_write(out, lambda tmp: fig.savefig(tmp, dpi=args.dpi))
-    print(f"wrote {out}")
+    print(f"wrote {out} ({kind})")
     return 0
 
 
-register_command(Command("plot", "basin-map figure from a store", arguments, handle))
+register_command(Command("plot", "basin maps and control cost from a store", arguments, handle))

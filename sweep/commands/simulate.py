@@ -1,5 +1,7 @@
-"""`sweep simulate CONFIG [--point DIM=V,...] [-o OUT] [--png FIG] [--overwrite]` and
-`sweep simulate --from-store STORE --index I`: one trajectory, its metrics and a figure."""
+"""`sweep simulate CONFIG [--point DIM=V,...] [-o OUT] [--png FIG] [--compare] [--overwrite]`
+and `sweep simulate --from-store STORE --index I`: one trajectory, its metrics and a
+time-history figure; --compare overlays the other model (averaged on full, or full on
+averaged) of the same case."""
 
 from __future__ import annotations
 
@@ -38,6 +40,12 @@ def arguments(p: argparse.ArgumentParser) -> None:
         help="dataset path, .nc or .zarr (default outputs/<stem>.traj.nc)",
     )
     p.add_argument("--png", help="time-history figure (default outputs/<stem>.traj.png)")
+    p.add_argument(
+        "--compare",
+        action="store_true",
+        help="also run the other model (the averaged one for a full-model config, and the "
+        "other way round) and overlay it dashed on the figure; the dataset is the config's",
+    )
     p.add_argument("--overwrite", action="store_true", help="replace existing outputs")
 
 
@@ -115,7 +123,7 @@ def _swept_gains_note(cfg) -> str | None:
 
 def handle(args: argparse.Namespace) -> int:
     from .._shared import atomic_write, check_figure_path
-    from ..config import ConfigError
+    from ..config import ConfigError, apply_overrides, config_from_dict
     from ..provenance import command_line
 
     cfg, stem, point = _resolve(args)
@@ -124,9 +132,23 @@ def handle(args: argparse.Namespace) -> int:
     _check_format(out)
     _check_overwrite(out, png, args.overwrite)
     # JAX and matplotlib only once the input is known good
-    from ..simulate import check_out, check_simulate, metrics_table, simulate, write_dataset
+    from ..simulate import (
+        check_out,
+        check_simulate,
+        metrics_table,
+        other_model_overrides,
+        simulate,
+        write_dataset,
+    )
+
+    other = None
+    if args.compare:  # the same case (the point's, the store's) in the other model
+        data = cfg.model_dump(mode="json", exclude_none=True)
+        other = config_from_dict(apply_overrides(data, other_model_overrides(cfg)))
 
     check_simulate(cfg)
+    if other is not None:
+        check_simulate(other)
     check_out(out)  # a folder that is no trajectory is never replaced, not even --overwrite
     if out.is_dir() and not args.overwrite:
         raise ConfigError(
@@ -147,7 +169,8 @@ def handle(args: argparse.Namespace) -> int:
 
         extra |= {"sweep_store": relative_path(args.from_store), "sweep_index": point.index}
     ds = simulate(cfg, name=stem, invocation=command_line(argv, paths), extra_attrs=extra)
-    fig = time_history_figure(ds)  # before writing anything: a figure error leaves no files
+    cmp = simulate(other, name=stem) if other is not None else None
+    fig = time_history_figure(ds, compare=cmp)  # before writing: a figure error leaves no files
     write_dataset(ds, out)
     atomic_write(png, lambda tmp: fig.savefig(tmp, dpi=120))
     notes = list(point.notes) if point is not None else []
@@ -160,6 +183,9 @@ def handle(args: argparse.Namespace) -> int:
     print(metrics_table(ds))
     if point is not None and point.stored:
         print(_compare_with_store(ds, point))
+    if cmp is not None:
+        print(f"compared with {cmp.attrs['title']}")
+        print(metrics_table(cmp))
     print(f"wrote {out}")
     print(f"wrote {png}")
     sys.stdout.flush()

@@ -113,10 +113,11 @@ def test_default_plot_is_free_vs_controlled_with_what_control_adds(store, ds, tm
     assert expect_ctrl.mean() > expect_free.mean()  # control adds success on this grid
     for ax in panels[:2]:
         assert ax.collections[0].norm.vmin == 0.0 and ax.collections[0].norm.vmax == 1.0
-        assert ax.get_xlabel().endswith("[rad$^{2}$ s$^{-2}$]")
+        assert ax.get_xlabel().endswith("[rad$^2$ s$^{-2}$]")
     assert panels[2].collections[0].norm.vmin == -1.0
     head = fig._suptitle.get_text()
-    assert head.startswith("success fraction over Delta0, eta") and "i0 =" not in head
+    assert head.startswith("success fraction over Delta0 (6 values), eta (2 values)")
+    assert "i0 =" not in head
 
 
 def test_compare_at_a_selected_gain(ds, tmp_path):
@@ -138,7 +139,7 @@ def test_compare_at_a_selected_gain(ds, tmp_path):
         s.sel(i0=0.0, eta=1.0).mean("Delta0").transpose("P0", "E0").values,
     )
     head = fig._suptitle.get_text()
-    assert "eta = 1 s$^{2}$ rad$^{-2}$" in head and "i0" not in head.splitlines()[0]
+    assert "eta = 1 s$^2$ rad$^{-2}$" in head and "i0" not in head.splitlines()[0]
     from sweep.plots import can_compare
 
     assert not can_compare(ds, basin_map(ds, sel=["i0=0"]))
@@ -217,7 +218,7 @@ def test_nearest_selection_is_stated_in_the_title(ds, tmp_path):
     head = fig._suptitle.get_text()
     assert "i0 = 0.35 A (nearest to 0.3)" in head
     assert "P0 = 0.2 (nearest to 0.25)" in head
-    assert "eta = 1 s$^{2}$ rad$^{-2}$" in head and "(nearest to 1)" not in head
+    assert "eta = 1 s$^2$ rad$^{-2}$" in head and "(nearest to 1)" not in head
     ax = _map_axes(fig)[0]
     lo, hi = ax.get_xlim()
     ticks = [t.get_text() for t in ax.get_xticklabels() if lo <= t.get_position()[0] <= hi]
@@ -305,7 +306,7 @@ def test_portrait_cli_and_figure_of_a_known_portrait(tmp_path):
     assert r"$\pi$" in [t.get_text() for t in ax.get_xticklabels()]
     head = fig._suptitle.get_text()
     assert (
-        "E = 20 rad$^{2}$ s$^{-2}$, i1 = 0.1 A, i2 = 0 A" in head and "4 stationary points" in head
+        "E = 20 rad$^2$ s$^{-2}$, i1 = 0.1 A, i2 = 0 A" in head and "4 stationary points" in head
     )
     legend = [t.get_text() for t in fig.axes[1].get_legend().get_texts()]
     assert sorted(legend) == ["saddle (1)", "stable focus (1)", "unstable focus (2)"]
@@ -380,7 +381,7 @@ def test_time_history_with_compare(tmp_path, capsys):
         "(a) current [A]",
         "(b) magnetic torque [N m]",
         "(c) angle [rad]",
-        "(d) E [rad$^{2}$ s$^{-2}$]",
+        "(d) E [rad$^2$ s$^{-2}$]",
     ]
     assert axes[5].get_xlabel() == "t [s]"
     assert axes[6].get_title() == "(g) configuration plane" and axes[6].get_xlabel() == "phi1 [rad]"

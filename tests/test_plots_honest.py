@@ -96,7 +96,7 @@ def test_fixed_values_with_units_model_and_magnets_in_the_title(ds):
 def test_a_binary_map_gets_a_yes_no_legend_and_a_fraction_its_colour_bar(ds):
     binary = basin_map_figure(ds, basin_map(ds, x="E0", y="Delta0", sel=["P0=0", "i0=0.35"]))
     assert len(binary.axes) == 1  # no colour bar
-    labels = [t.get_text() for t in binary.axes[0].get_legend().get_texts()]
+    labels = [t.get_text() for t in binary.legends[0].get_texts()]
     assert labels == ["success: yes", "success: no"]
     frac = basin_map_figure(ds, basin_map(ds))  # averaged over Delta0 and i0: a fraction
     assert len(frac.axes) == 2 and "fraction" in frac.axes[1].get_ylabel()
@@ -104,7 +104,7 @@ def test_a_binary_map_gets_a_yes_no_legend_and_a_fraction_its_colour_bar(ds):
     held = basin_map_figure(
         ds, basin_map(ds, x="E0", y="Delta0", sel=["P0=0", "i0=0.1"], var="held")
     )
-    labels = [t.get_text() for t in held.axes[0].get_legend().get_texts()]
+    labels = [t.get_text() for t in held.legends[0].get_texts()]
     assert labels == ["held: yes", "held: no"]
 
 

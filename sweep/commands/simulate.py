@@ -109,8 +109,12 @@ def _swept_gains_note(cfg) -> str | None:
     """A note when the grid sweeps a gain the trajectory takes from [control] instead."""
     import kernels as K
 
+    from ..config import grid_values
+
     law = K.LAWS[cfg.control.law]
-    swept = {k: v for k, v in cfg.grid_coords().items() if k in law.gain_names and v.size > 1}
+    entries = cfg.grid.entries()  # only what [grid] gives: a case in the angle form has none
+    values = {k: grid_values(k, entries[k]) for k in law.gain_names if k in entries}
+    swept = {k: v for k, v in values.items() if v.size > 1}
     if not swept:
         return None
     parts = ", ".join(f"{k} ({v.size} values)" for k, v in swept.items())

@@ -305,9 +305,7 @@ def test_portrait_cli_and_figure_of_a_known_portrait(tmp_path):
     )
     assert r"$\pi$" in [t.get_text() for t in ax.get_xticklabels()]
     head = fig._suptitle.get_text()
-    assert (
-        "E = 20 rad$^2$ s$^{-2}$, i1 = 0.1 A, i2 = 0 A" in head and "4 stationary points" in head
-    )
+    assert "E = 20 rad$^2$ s$^{-2}$, i1 = 0.1 A, i2 = 0 A" in head and "4 stationary points" in head
     legend = [t.get_text() for t in fig.axes[1].get_legend().get_texts()]
     assert sorted(legend) == ["saddle (1)", "stable focus (1)", "unstable focus (2)"]
     assert ax.collections  # the streamlines

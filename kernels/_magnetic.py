@@ -72,8 +72,10 @@ def bessel_gain_reference(z: Array) -> Array:
 # all of z >= 0: a Chebyshev least-squares fit on 12000 Chebyshev nodes (reference:
 # scipy.special i0e - i1e for z <= 64, the asymptotic series of e^-z I_nu(z) to 1/z^8 beyond),
 # converted to monomials (all |coefficients| < 1.3, so Horner's rule is well conditioned).
-# Measured relative error 3.5e-12 on 0 <= z <= 1e8. Horner's single-use chain also keeps
-# XLA from re-emitting shared subexpressions, which made a Clenshaw form 7x slower in the loop.
+# Its relative error bound on 0 <= z <= 1e8 is asserted by
+# tests/test_params_descriptors.py::test_fast_bessel_gain_error_bound. Horner's single-use
+# chain keeps XLA from re-emitting shared subexpressions (a Clenshaw form of the same
+# polynomial re-emits them in the loop: benchmarks/RESULTS.md L27).
 _HORNER = (
     0.2508107912317299,
     -0.11342190498901464,

@@ -383,7 +383,8 @@ def _start_resource_tracker() -> None:
 
 #: a local cluster has one core per worker and nothing to spare: no statistical profiler
 #: sampling the task threads every 10 ms, no work stealing (the scheduler queues the tasks and
-#: hands one to each worker as it frees up); together about 5 % of the throughput on 2 cores.
+#: hands one to each worker as it frees up): both take throughput from the workers' cores
+#: (benchmarks/RESULTS.md L27).
 #: A task whose worker dies fails at once (KilledWorker): the engine's own retries, with
 #: backoff, decide what happens next; each one-thread worker holds one task at a time, so a
 #: task that kills its worker takes no innocent queued task with it.

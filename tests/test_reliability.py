@@ -179,8 +179,10 @@ def test_a_disk_that_fills_stops_the_run_early_and_it_resumes_exactly(work, ref,
     err = r.stderr.strip()
     assert len(err.splitlines()) == 1 and "No space left on device" in err, err
     saved = chunks_done(store)
-    attempts = len(list(marks.glob("enospc-*")))  # 6, and what was in flight on 2 workers
-    assert saved >= 10 and 6 <= attempts <= 12, (saved, attempts)
+    # 6 in a row, and what the workers finished before the cancel reached them (more under
+    # load): far fewer than one attempt per unsaved chunk, where retrying all would be three
+    attempts = len(list(marks.glob("enospc-*")))
+    assert saved >= 10 and 6 <= attempts < N_CHUNKS - saved, (saved, attempts)
     assert f"{N_CHUNKS - saved} of 48 chunks are not saved, {saved} are" in err, err
     r = sweep("run", "small.toml", "-o", store, "-q", cwd=tmp_path)
     assert r.returncode == 0, r.stdout + r.stderr

@@ -276,6 +276,8 @@ class RunReport:
     note: str = ""
     #: the cause that made the run give up on every chunk left ("" if it did not)
     stopped: str = ""
+    #: chunks the store holds done at the end of a run with failures (None: not read)
+    saved: int | None = None
 
     @property
     def chunks_computed(self) -> int:
@@ -297,7 +299,9 @@ class ChunksFailed(RuntimeError):
     def __init__(self, report: RunReport, attempts: int):
         self.report = report
         failed = report.failed
-        saved = report.chunks_before + report.chunks_computed
+        saved = report.saved
+        if saved is None:
+            saved = report.chunks_before + report.chunks_computed
         if report.stopped:
             super().__init__(
                 f"stopped after {STOP_AFTER_FAILURES} or more failed attempts in a row "
@@ -550,8 +554,23 @@ def run_sweep(
             raise Interrupted(signal_number(err), _saved_line(store, grid)) from None
     report.wall_s = time.perf_counter() - t_start
     if report.failed:
+        _count_saved(store, grid, report)
+    if report.failed:
         raise ChunksFailed(report, cfg.run.retries + 1)
     return report
+
+
+def _count_saved(store: Path, grid: Grid, report: RunReport) -> None:
+    """What a run with failures saved, read from the store once its workers are gone: a task
+    cancelled after the run gave up may still have committed its chunk (its epoch was this
+    run's), so the chunks the store holds done are saved, and not failed."""
+    try:
+        done = chunks_done(read_done(store), grid)
+    except Exception:  # an unreadable done: the report's own count stands
+        return
+    for chunk in [c for c in report.failed if done[c]]:
+        del report.failed[chunk]
+    report.saved = int(done.sum())
 
 
 def _plan_resume(store: Path, grid: Grid, report: RunReport, read_only: bool, names):

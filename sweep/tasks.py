@@ -89,8 +89,9 @@ class JaxSetup(WorkerPlugin):
     ``cores``: for a LocalCluster of one-thread workers, the CPU cores to pin them to (worker
     named k gets ``cores[k]``). Pinned before JAX starts its CPU backend, a worker's XLA
     thread pool has one thread: unpinned, every worker runs a pool as wide as the machine and
-    two workers on two cores fight over both (benchmarks/RESULTS.md L22, L27). ``claim``: for workers of another scheduler (started by
-    hand or by dask-jobqueue), a one-thread worker claims a free core of its host itself
+    two workers on two cores fight over both (benchmarks/RESULTS.md L22, L27). ``claim``:
+    for workers of another scheduler (started by hand or by dask-jobqueue), a one-thread
+    worker claims a free core of its host itself
     (``claim_core``), so workers that join late or restart find the cores the others left.
     """
 

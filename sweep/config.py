@@ -104,11 +104,13 @@ class RigOverrides(_Strict):
 
 
 class ModelSection(_Strict):
-    """[model]: ``kind`` ("full" (6)-(7) or "averaged"), ``averaged_form`` ("envelope",
-    regular at P = +-1, or "epd", (17)), ``magnets`` (Table 2 preset), ``friction_eps``
-    (rad/s), ``phi_max`` (rad), ``p_singular`` (status 3 of the epd form), ``params``."""
+    """[model]: ``kind`` ("full" (6)-(7), "averaged", or "multifidelity": the averaged model
+    everywhere and the full model where its verdict is not trusted, see [multifidelity]),
+    ``averaged_form`` ("envelope", regular at P = +-1, or "epd", (17)), ``magnets`` (Table 2
+    preset), ``friction_eps`` (rad/s), ``phi_max`` (rad), ``p_singular`` (status 3 of the epd
+    form), ``params``."""
 
-    kind: Literal["full", "averaged"] = "full"
+    kind: Literal["full", "averaged", "multifidelity"] = "full"
     #: averaged sweeps use the regular envelope form; "epd" is the (E, P, Delta) form (17)
     averaged_form: Literal["envelope", "epd"] = "envelope"
     magnets: Literal["large", "small"] = "small"
@@ -120,7 +122,7 @@ class ModelSection(_Strict):
     @property
     def form(self) -> str:
         """The kernels model form (kernels.MODELS) this section selects: "full", or the
-        averaged model's ``averaged_form``."""
+        averaged model's ``averaged_form`` (also the first pass of "multifidelity")."""
         return "full" if self.kind == "full" else self.averaged_form
 
 
@@ -393,6 +395,23 @@ class RunSection(_Strict):
     workers: Annotated[int, Field(ge=1, le=512)] = 2
 
 
+class MultifidelitySection(_Strict):
+    """[multifidelity] (model.kind = "multifidelity" only): which averaged verdicts are not
+    trusted and go to the full model (docs/ARCHITECTURE.md, "Multi-fidelity sweeps").
+
+    ``seed_dims``: grid dimensions along which a grid neighbour with the other averaged
+    ``success`` label makes a point untrusted (default: every initial-state dimension the
+    grid sweeps, E0, P0, Delta0). ``flood_dims``: dimensions along which a point where the
+    full model disagrees with the averaged one makes its grid neighbours untrusted too,
+    repeated until no new disagreement turns up (default: ``seed_dims``; [] turns the flood
+    off). ``batch_points``: points per full-model task (default: run.chunk_points).
+    """
+
+    seed_dims: list[str] | None = None
+    flood_dims: list[str] | None = None
+    batch_points: Annotated[int, Field(ge=1, le=1_000_000)] | None = None
+
+
 class Config(_Strict):
     """The whole validated config (SPEC section 4); frozen. Build it with ``load_config`` or
     ``config_from_dict``, which raise ConfigError with a one-line message."""
@@ -404,11 +423,38 @@ class Config(_Strict):
     grid: GridSection = GridSection()
     simulate: SimulateSection = SimulateSection()
     run: RunSection = RunSection()
+    #: [multifidelity]: defaults filled when model.kind = "multifidelity"; ignored otherwise
+    multifidelity: MultifidelitySection | None = None
+
+    @model_validator(mode="before")
+    @classmethod
+    def _multifidelity_section(cls, data: Any):
+        if isinstance(data, dict):
+            model = data.get("model")
+            kind = model.get("kind") if isinstance(model, dict) else None
+            if kind == "multifidelity" and data.get("multifidelity") is None:
+                data = {**data, "multifidelity": {}}
+        return data
 
     @model_validator(mode="after")
     def _averaged_step(self):
-        if self.model.kind == "averaged":
+        if self.model.kind in ("averaged", "multifidelity"):
             self.integrator.check_step("averaged_dt")
+        return self
+
+    @model_validator(mode="after")
+    def _multifidelity_dims(self):
+        mf = self.multifidelity
+        if mf is None:
+            return self
+        dims = [*CORE_DIMS, *(k for k in self.grid.entries() if k not in CORE_DIMS)]
+        for key in ("seed_dims", "flood_dims"):
+            for name in getattr(mf, key) or []:
+                if name not in dims:
+                    raise ValueError(
+                        f"multifidelity.{key} = {getattr(mf, key)!r}: {name!r} is no grid "
+                        f"dimension; allowed: {', '.join(dims)}"
+                    )
         return self
 
     @model_validator(mode="after")
@@ -450,8 +496,23 @@ class Config(_Strict):
 
     @property
     def model_dt_key(self) -> str:
-        """The [integrator] key of that step: "dt" or "averaged_dt"."""
+        """The [integrator] key of that step: "dt" or "averaged_dt" (the averaged model and
+        the first pass of "multifidelity")."""
         return "dt" if self.model.kind == "full" else "averaged_dt"
+
+    def with_model(self, kind: str, **changes: Any) -> Config:
+        """with_model(kind, **changes) -> this config with ``model.kind = kind`` and other
+        values replaced by dotted keys (``with_model("full", **{"integrator.dt": 5e-4})``),
+        validated; the [multifidelity] section follows the kind."""
+        data = self.model_dump(mode="json", exclude_none=True)
+        data["model"]["kind"] = kind
+        for key, value in changes.items():
+            node = data
+            *path, last = key.split(".")
+            for part in path:
+                node = node.setdefault(part, {})
+            node[last] = value
+        return config_from_dict(data)
 
     def grid_coords(self) -> dict[str, np.ndarray]:
         """grid_coords() -> every sweep dimension with its values, in store order.
@@ -494,6 +555,8 @@ class Config(_Strict):
         change results (run.workers): two configs with equal fingerprints give the same store."""
         data = self.model_dump(mode="json")
         data["run"].pop("workers", None)
+        if self.model.kind != "multifidelity":  # [multifidelity] changes nothing then
+            data.pop("multifidelity", None)
         blob = json.dumps(data, sort_keys=True, separators=(",", ":"))
         return hashlib.sha256(blob.encode()).hexdigest()
 

@@ -40,6 +40,7 @@ from .store import (
     open_group,
     read_done,
     remove_partials,
+    store_variables,
 )
 
 # -- validation -------------------------------------------------------------------------------
@@ -150,6 +151,8 @@ class RunReport:
     computed: list[dict[str, Any]] = field(default_factory=list)
     wall_s: float = 0.0
     compute_wall_s: float = 0.0
+    #: the multi-fidelity sweep's second pass (``sweep.multifidelity.FullPass``), if any
+    full_pass: Any = None
 
     @property
     def chunks_computed(self) -> int:
@@ -261,8 +264,9 @@ def run_sweep(
     info = inspect_store(store)
     check_store_path(info, overwrite, fingerprint, cfg)
     records = Records.from_config(cfg)  # the law and metric records the tasks carry
+    names = store_variables(cfg, records.metric_names)  # every data variable, done included
     if info.kind == "sweep" and not overwrite:
-        check_layout(info, grid, records.metric_names)  # same config, other layout or metrics
+        check_layout(info, grid, names[:-1])  # same config, other layout or metrics
 
     created_dir = False
     with ExitStack() as stack:
@@ -283,21 +287,28 @@ def run_sweep(
         info = inspect_store(store)
         check_store_path(info, overwrite, fingerprint, cfg)
         if info.kind == "sweep" and not overwrite:
-            check_layout(info, grid, records.metric_names)
+            check_layout(info, grid, names[:-1])
         # --overwrite replaces what is not this config's store; this config's store resumes
         fresh = info.kind in ("absent", "empty", "foreign") or (
             info.attrs.get("config_sha256") != fingerprint
             or (info.shape, info.chunks, info.dims) != (grid.shape, grid.chunks, grid.dims)
-            or set(info.variables) != {*records.metric_names, DONE}
+            or set(info.variables) != set(names)
         )
+        # a multi-fidelity sweep: chunks of the averaged pass, then the full pass (its module)
+        phased = _phases(cfg)
+        finished = False
         if not fresh:
             done = read_done(store)
             remove_partials(store)
-            todo = [int(c) for c in np.flatnonzero(~chunks_done(done, grid))]
+            finished = bool(np.all(done == 1))
+            if phased is None:
+                todo = [int(c) for c in np.flatnonzero(~chunks_done(done, grid))]
+            else:
+                todo = [] if finished else phased.chunks_to_average(store, grid)
         else:
             todo = list(grid.chunk_ids())
         report = RunReport(store, grid.n_chunks, grid.size, grid.n_chunks - len(todo))
-        if not todo:
+        if not todo and (phased is None or finished):
             report.wall_s = time.perf_counter() - t_start
             return report
         pin = client is None and scheduler is None  # our own LocalCluster
@@ -322,9 +333,23 @@ def run_sweep(
             raise
         if fresh and not early:
             _fresh_store(store, info, cfg, grid, name, records)
-        _compute(client, cfg, grid, store, todo, report, quiet, records)
+        if phased is None:
+            _compute(client, cfg, grid, store, todo, report, quiet, records)
+        else:
+            if todo:
+                _compute(client, cfg, grid, store, todo, report, quiet, records, phased.task)
+            report.full_pass = phased.full_pass(client, cfg, grid, store, records, quiet)
     report.wall_s = time.perf_counter() - t_start
     return report
+
+
+def _phases(cfg: Config):
+    """The module that runs a sweep in passes (model.kind = "multifidelity"), else None."""
+    if cfg.model.kind != "multifidelity":
+        return None
+    from . import multifidelity
+
+    return multifidelity
 
 
 def _remove_new_dir(store: Path) -> None:
@@ -351,12 +376,15 @@ def _setup_workers(client, pin: bool) -> None:
     client.register_plugin(JaxSetup(cores))
 
 
-def _compute(client, cfg, grid, store, todo, report, quiet, records: Records) -> None:
+def _compute(client, cfg, grid, store, todo, report, quiet, records: Records, task=None) -> None:
+    """Submit one ``task`` (default ``tasks.compute_chunk``) per chunk of ``todo`` and follow
+    them to the end (progress bar, summaries into ``report``)."""
     from distributed import as_completed
     from tqdm.auto import tqdm
 
     from .tasks import compute_chunk
 
+    task = task or compute_chunk
     blob = pack(records)  # the records travel with every task (sweep.records)
     n_todo_points = sum(grid.chunk_size(c) for c in todo)
     n_workers = len(client.nthreads())
@@ -371,7 +399,7 @@ def _compute(client, cfg, grid, store, todo, report, quiet, records: Records) ->
     key = f"{cfg.fingerprint()[:8]}-{uuid.uuid4().hex[:8]}"  # never reuse another run's task
     t0 = time.perf_counter()
     futures = [
-        client.submit(compute_chunk, target, cfg, grid, c, blob, key=f"chunk-{key}-{c}", pure=False)
+        client.submit(task, target, cfg, grid, c, blob, key=f"chunk-{key}-{c}", pure=False)
         for c in todo
     ]
     bar = tqdm(
@@ -460,10 +488,16 @@ def status_text(store: str | Path) -> str:
             if c
         ]
         lines.append("status           " + ", ".join(parts))
+    if a.get("model") == "multifidelity":
+        from .multifidelity import status_lines
+
+        lines.extend(status_lines(g, done))
+    if n_done:
         lines.append("")
         lines.extend(_gain_table(grid, done, success))
         lines.append("")
         names = [v for v in a.get("metrics", sorted(info.variables)) if v != DONE]
+        names += [v for v in a.get("extra_variables", []) if v in info.variables]
         lines.extend(_metric_table(g, names, done))
     else:
         lines.append("success          - (no point done yet)")

@@ -45,6 +45,47 @@ _DONE_ATTRS = {
 }
 
 
+#: variables a multi-fidelity store holds besides the metrics: (dtype, CF attributes, fill
+#: value declared as _FillValue: 255 reads as missing, "not computed yet")
+MULTIFIDELITY_VARIABLES: dict[str, tuple[str, dict[str, Any], int]] = {
+    "success_averaged": (
+        "uint8",
+        {
+            "units": "1",
+            "long_name": "success of the averaged model (the multi-fidelity sweep's first pass)",
+            "flag_values": [0, 1],
+            "flag_meanings": "false true",
+        },
+        255,
+    ),
+    "decided_by": (
+        "uint8",
+        {
+            "units": "1",
+            "long_name": "model whose verdict the point's metrics are (missing: undecided)",
+            "flag_values": [0, 1],
+            "flag_meanings": "averaged full",
+        },
+        255,
+    ),
+}
+#: variables and groups the trust tools add to a finished store (``sweep certify``,
+#: ``sweep refine``): not part of a run's layout, kept when a run resumes
+ANNOTATIONS = ("certified", "t_reach_shift", "refine")
+
+
+def extra_variables(cfg: Config) -> dict[str, tuple[str, dict[str, Any], int]]:
+    """extra_variables(cfg) -> the variables a store of ``cfg`` holds besides the metrics and
+    ``done``: {name: (dtype, CF attributes, declared fill value)} (multi-fidelity only)."""
+    return dict(MULTIFIDELITY_VARIABLES) if cfg.model.kind == "multifidelity" else {}
+
+
+def store_variables(cfg: Config, metrics: tuple[str, ...]) -> tuple[str, ...]:
+    """store_variables(cfg, metrics) -> the names of every data variable a run of ``cfg``
+    writes: the metrics, the extra variables, ``done``."""
+    return (*metrics, *extra_variables(cfg), DONE)
+
+
 def variables(metrics: tuple[K.Metric, ...] | None = None) -> dict[str, tuple[str, dict]]:
     """variables(metrics=None) -> the store's data variables in store order.
 
@@ -92,8 +133,13 @@ def global_attrs(
     metrics = tuple(K.METRICS.values()) if metrics is None else metrics
     model = cfg.model.kind
     form = "full (6)-(7)" if model == "full" else f"averaged ({cfg.model.form})"
+    steps: dict[str, Any] = {"dt": cfg.model_dt}  # the step the model actually takes (s)
+    if model == "multifidelity":
+        form = f"multifidelity: averaged ({cfg.model.form}) where trusted, full (6)-(7) elsewhere"
+        steps = {"dt": cfg.integrator.dt, "averaged_dt": cfg.integrator.averaged_dt}
     now = _dt.datetime.now(_dt.UTC).replace(microsecond=0).isoformat()
     version = software_version()
+    extra = list(extra_variables(cfg))
     return {
         "title": f"Basin map of magnetic energy localization ({cfg.control.law}, {model} model)",
         "source": f"magpend-sweep {version}: JAX fixed-step RK4 with streamed metrics",
@@ -108,12 +154,13 @@ def global_attrs(
         "control_law": cfg.control.law,
         "target": cfg.control.target,
         "integrator": "RK4",
-        "dt": cfg.model_dt,  # the step the model actually takes (s)
+        **steps,
         "t_end": cfg.integrator.t_end,
         "precision": cfg.integrator.precision,
         "early_exit": int(cfg.integrator.early_exit),
         "dims": list(cfg.grid_coords()),
         "metrics": [m.name for m in metrics],
+        **({"extra_variables": extra} if extra else {}),
     }
 
 
@@ -141,9 +188,13 @@ def template(cfg: Config, grid: Grid, name: str = "", metrics: tuple[K.Metric, .
     }
     # what a not-computed chunk reads as: the declared fill value, else 0
     fills = {m.name: m.fill_value if m.declare_fill else 0 for m in metrics} | {DONE: 0}
+    specs = {v: (dt, at) for v, (dt, at) in variables(metrics).items() if v != DONE}
+    for v, (dt, at, fill) in extra_variables(cfg).items():
+        specs[v], fills[v] = (dt, at), fill
+    specs[DONE] = variables(())[DONE]
     data = {
         v: (grid.dims, da.full(grid.shape, fills[v], dtype=dt, chunks=grid.chunks), dict(at))
-        for v, (dt, at) in variables(metrics).items()
+        for v, (dt, at) in specs.items()
     }
     return xr.Dataset(data, coords=coords, attrs=global_attrs(cfg, name, metrics))
 
@@ -166,8 +217,9 @@ def create_store(
     metrics = tuple(K.METRICS.values()) if metrics is None else metrics
     ds = template(cfg, grid, name, metrics)
     fill = {m.name: m.fill_value if m.declare_fill else None for m in metrics} | {DONE: None}
+    fill |= {v: f for v, (_, _, f) in extra_variables(cfg).items()}
     encoding: dict[str, dict[str, Any]] = {}
-    for v in variables(metrics):
+    for v in ds.data_vars:
         enc: dict[str, Any] = {"chunks": grid.chunks, "compressors": (_compressor(),)}
         enc["_FillValue"] = fill[v]
         if fill[v] is not None:  # a chunk not written yet reads as missing too
@@ -254,7 +306,9 @@ def inspect_store(path: str | Path) -> StoreInfo:
     shape = tuple(done.get("shape", ()))
     chunks = tuple(done.get("chunk_grid", {}).get("configuration", {}).get("chunk_shape", ()))
     dims = tuple(done.get("dimension_names", ()))
-    names = tuple(k for k in members if k not in dims)
+    names = tuple(
+        k for k in members if k not in dims and "/" not in k and k not in ANNOTATIONS
+    )  # the trust tools' annotations (ANNOTATIONS) are no part of the run's layout
     return StoreInfo(path, "sweep", attrs, shape, chunks, dims, names)
 
 

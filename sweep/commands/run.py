@@ -37,20 +37,24 @@ def handle(args: argparse.Namespace) -> int:
         quiet=args.quiet,
         name=Path(args.config).name,
     )
-    if not report.computed:
+    if not report.computed and report.full_pass is None:
         _log(
             f"sweep run: {store} is complete ({report.n_points:,} points, {report.n_chunks} "
             "chunks); nothing to do"
         )
     else:
         n_done = int(np.count_nonzero(read_done(store)))
-        rate = report.steps / report.compute_wall_s if report.compute_wall_s else math.nan
-        succ = sum(s["success"] for s in report.computed)
-        _log(
-            f"sweep run: computed {report.chunks_computed} chunks ({report.points_computed:,} "
-            f"points, {report.steps:.3e} trajectory-steps) in {report.wall_s:.1f} s "
-            f"({rate:.3e} steps/s); success {100 * succ / report.points_computed:.1f} % of them"
-        )
+        if report.computed:
+            rate = report.steps / report.compute_wall_s if report.compute_wall_s else math.nan
+            succ = sum(s["success"] for s in report.computed)
+            _log(
+                f"sweep run: computed {report.chunks_computed} chunks "
+                f"({report.points_computed:,} points, {report.steps:.3e} trajectory-steps) in "
+                f"{report.wall_s:.1f} s ({rate:.3e} steps/s); success "
+                f"{100 * succ / report.points_computed:.1f} % of them"
+            )
+        if report.full_pass is not None:
+            _log(f"sweep run: {report.full_pass.line()}")
         _log(f"sweep run: store {store}: {n_done:,} of {report.n_points:,} points done")
     _log(f'open it with: xarray.open_zarr("{store}")')
     return 0

@@ -455,6 +455,10 @@ def status_text(store: str | Path) -> str:
     if info.kind != "sweep":
         what = "does not exist" if info.kind == "absent" else "is not a sweep store"
         raise ConfigError(f"store {str(store)!r} {what}; give the path of a `sweep run` store")
+    if info.attrs.get("product") == "compare":  # a `sweep compare` store
+        from .compare import summary
+
+        return summary(store)
     g = open_group(store)
     coords = {d: np.asarray(g[d][...]) for d in info.dims}
     grid = Grid(coords, info.chunks)
@@ -501,6 +505,11 @@ def status_text(store: str | Path) -> str:
         lines.extend(_metric_table(g, names, done))
     else:
         lines.append("success          - (no point done yet)")
+    from .trust import annotation_lines  # `sweep certify` / `sweep refine` results
+
+    extra = annotation_lines(g)
+    if extra:
+        lines += ["", *extra]
     return "\n".join(lines) + "\n"
 
 

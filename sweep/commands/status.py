@@ -1,4 +1,5 @@
-"""`sweep status STORE`: progress, fingerprint, model and law, metric summaries."""
+"""`sweep status STORE [--entropy [--box N]]`: progress, fingerprint, model and law, metric
+summaries; with --entropy the basin entropy of every slice."""
 
 from __future__ import annotations
 
@@ -7,14 +8,38 @@ import argparse
 from . import Command, register_command
 
 
+def _box(text: str) -> int:
+    try:
+        value = int(text)
+    except ValueError:
+        raise argparse.ArgumentTypeError(f"{text!r} is not an integer; allowed N >= 2") from None
+    if value < 2:
+        raise argparse.ArgumentTypeError(f"{text!r}: a box needs N >= 2 cells per dimension")
+    return value
+
+
 def arguments(p: argparse.ArgumentParser) -> None:
     p.add_argument("store")
+    p.add_argument(
+        "--entropy",
+        action="store_true",
+        help="basin entropy, boundary basin entropy and uncertainty exponent of `success` per "
+        "slice over the last two dimensions (Daza et al. 2016)",
+    )
+    p.add_argument(
+        "--box", type=_box, default=5, help="cells per box and dimension for --entropy (5)"
+    )
 
 
 def handle(args: argparse.Namespace) -> int:
     from ..engine import status_text
 
     print(status_text(args.store), end="")
+    if args.entropy:
+        from ..entropy import entropy_table
+
+        print()
+        print(entropy_table(args.store, box=args.box), end="")
     return 0
 
 

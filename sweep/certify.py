@@ -112,8 +112,9 @@ def run_certify(
     seed: int = 0,
     workers: int | None = None,
     scheduler: str | None = None,
+    client=None,
 ) -> CertifyReport:
-    """run_certify(store, *, fraction=None, seed=0, workers=None, scheduler=None) ->
+    """run_certify(store, *, fraction=None, seed=0, workers=None, scheduler=None, client=None) ->
     CertifyReport; writes ``certified`` and ``t_reach_shift`` into the store.
 
     Parameters
@@ -128,6 +129,8 @@ def run_certify(
         Local Dask worker processes (default: the store config's run.workers).
     scheduler : str, optional
         Address of a running Dask scheduler.
+    client : distributed.Client, optional
+        An existing client to use instead of starting one.
 
     Raises
     ------
@@ -168,7 +171,7 @@ def run_certify(
         records = Records.from_config(cfg)
         batch = int(np.prod(info.chunks))
         n_workers = workers if workers is not None else cfg.run.workers
-        with worker_client(n_workers, scheduler) as client:
+        with worker_client(n_workers, scheduler, client) as client:
             for kind, sel in kinds.items():
                 if not sel.any():
                     continue

@@ -146,16 +146,20 @@ class Batcher:
 
 
 @contextmanager
-def worker_client(workers: int = 2, scheduler: str | None = None) -> Iterator[Any]:
-    """worker_client(workers=2, scheduler=None) -> a Dask client with the sweep's worker
-    setup (float64, compile cache; local workers pinned to a core each), as `sweep run`
-    starts it: a LocalCluster of ``workers`` processes, or the scheduler at ``scheduler``."""
+def worker_client(workers: int = 2, scheduler: str | None = None, client=None) -> Iterator[Any]:
+    """worker_client(workers=2, scheduler=None, client=None) -> a Dask client with the
+    sweep's worker setup (float64, compile cache; local workers pinned to a core each), as
+    `sweep run` starts it: a LocalCluster of ``workers`` processes, or the scheduler at
+    ``scheduler``; or ``client`` itself (set up, not closed)."""
     from .engine import _client, _setup_workers, check_scheduler
 
     scheduler = check_scheduler(scheduler)
     with ExitStack() as stack:
-        client = _client(scheduler, workers, stack)
-        _setup_workers(client, pin=scheduler is None)
+        if client is None:
+            client = _client(scheduler, workers, stack)
+            _setup_workers(client, pin=scheduler is None)
+        else:
+            _setup_workers(client, pin=False)
         yield client
 
 

@@ -188,10 +188,12 @@ def run_refine(
     sel: list[str] | None = None,
     workers: int | None = None,
     scheduler: str | None = None,
+    client=None,
     var: str = "success",
 ) -> RefineReport:
-    """run_refine(store, x, y, *, levels=3, sel=None, workers=None, scheduler=None) ->
-    RefineReport; the refined slice written into the store's group refine/<x>-<y>[/...].
+    """run_refine(store, x, y, *, levels=3, sel=None, workers=None, scheduler=None,
+    client=None) -> RefineReport; the refined slice written into the store's group
+    refine/<x>-<y>[/...] (``client``: an existing Dask client instead of a new cluster).
 
     Raises
     ------
@@ -261,7 +263,7 @@ def run_refine(
     batch = int(np.prod(info.chunks))
     n_workers = workers if workers is not None else cfg.run.workers
     count = {"n": 0}
-    with StoreLock(store), worker_client(n_workers, scheduler) as client:
+    with StoreLock(store), worker_client(n_workers, scheduler, client) as client:
 
         def evaluate(ix, iy):
             pts = {d: np.full(ix.size, v) for d, v in fixed.items()}

@@ -67,7 +67,11 @@ def write_annotations(
     ds = xr.Dataset(data, coords={d: (d, v, dict(at)) for d, (v, at) in (coords or {}).items()})
     with _quiet_zarr():
         if group is None:  # xarray rewrites the root's attributes with the dataset's: keep them
-            ds.attrs = dict(zarr.open_group(str(store), mode="r", zarr_format=3).attrs)
+            root = zarr.open_group(str(store), mode="r+", zarr_format=3)
+            ds.attrs = dict(root.attrs)
+            for name in arrays:  # an earlier annotation of the name is replaced as a whole
+                if name in root:
+                    del root[name]
         else:
             ds.attrs = dict(attrs or {})
         encoding = {}

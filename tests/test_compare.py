@@ -1,0 +1,90 @@
+"""`sweep compare` on the Fig. 13 closed-loop region (configs/fig13_region.toml): the full and
+the averaged model on the same grid, their agreement away from basin boundaries, and a
+summary that names where they disagree; the store resumes and `sweep status` reads it."""
+
+from __future__ import annotations
+
+from pathlib import Path
+
+import numpy as np
+import pytest
+import xarray as xr
+from _sweep_cli import CONFIGS
+from _sweep_cli import run_sweep as sweep_cli
+
+from sweep.batch import evaluate_points
+from sweep.compare import run_compare, summary
+from sweep.config import load_config
+from sweep.trust import boundary_of
+
+REGION = CONFIGS / "fig13_region.toml"
+
+
+@pytest.fixture(scope="module")
+def compared(tmp_path_factory) -> tuple[Path, Path, str]:
+    work = tmp_path_factory.mktemp("compare")
+    r = sweep_cli("compare", REGION, "-o", work / "f13.zarr", "-q", cwd=work, timeout=600)
+    assert r.returncode == 0, r.stderr[-3000:]
+    return work, work / "f13.zarr", r.stdout
+
+
+def test_models_agree_away_from_boundaries_and_the_summary_names_the_rest(compared):
+    _, store, out = compared
+    ds = xr.open_zarr(store).load()
+    sf, sa = ds["success_full"].values, ds["success_averaged"].values
+    assert ds["done"].values.all()
+    np.testing.assert_array_equal(ds["disagree"].values, sf != sa)
+    dims = list(ds["success_full"].dims)
+    coords = {d: ds[d].values for d in dims}
+    interior = ~boundary_of(sf, dims, coords)
+    # measured on this region: 97.0 % in interior cells (572 of 600 points), 95.0 % overall;
+    # the averaged model fails where the full one localizes from near-antiphase states at
+    # i0 = 0.35 A and E0 >= 25 (Fig. 13a's mode), and almost nowhere at i0 = 0.5 A
+    agree_interior = np.mean((sf == sa)[interior])
+    assert agree_interior >= 0.96, agree_interior
+    assert interior.mean() > 0.9
+    i0 = list(coords["i0"])
+    dis = sf != sa
+    assert dis[..., i0.index(0.35), :].mean() > 5 * dis[..., i0.index(0.5), :].mean()
+    # the report says so: rates by region and the slices and ranges where they disagree
+    assert "in interior cells" in out and "in boundary cells" in out
+    assert "by E0:" in out and "by i0:" in out
+    lines = out.splitlines()
+    k = lines.index(next(x for x in lines if x.startswith("where they disagree most")))
+    worst = lines[k + 1]
+    assert "i0 = 0.35" in worst and "Delta0" in worst and "E0" in worst
+    d = coords["Delta0"][np.nonzero(dis[..., i0.index(0.35), 0])[2]]
+    assert f"Delta0 {d.min():.4g}..{d.max():.4g}" in worst
+    # t_reach of the two models where both reach: the averaged model within a fraction of
+    # a second (the envelope step is 0.1 s)
+    both = np.isfinite(ds["t_reach_diff"].values)
+    assert both.mean() > 0.9
+    assert np.median(np.abs(ds["t_reach_diff"].values[both])) < 0.1
+
+
+def test_values_are_each_models_own(compared):
+    _, store, _ = compared
+    cfg = load_config(REGION)
+    ds = xr.open_zarr(store)
+    coords = cfg.grid_coords()
+    mesh = np.meshgrid(*coords.values(), indexing="ij")
+    pick = np.arange(0, mesh[0].size, 37)
+    pts = {k: m.reshape(-1)[pick] for k, m in zip(coords, mesh, strict=True)}
+    for kind in ("full", "averaged"):
+        m = evaluate_points(cfg.with_model(kind), pts)
+        np.testing.assert_array_equal(ds[f"success_{kind}"].values.reshape(-1)[pick], m["success"])
+        np.testing.assert_array_equal(ds[f"t_reach_{kind}"].values.reshape(-1)[pick], m["t_reach"])
+
+
+def test_resume_status_and_refusals(compared):
+    work, store, _ = compared
+    cfg = load_config(REGION)
+    report = run_compare(cfg, store, quiet=True)
+    assert report.chunks_computed == 0
+    r = sweep_cli("status", store, cwd=work)
+    assert r.returncode == 0 and r.stdout == summary(store)
+    # a sweep of the same config may not take the comparison store, nor it a sweep store
+    r = sweep_cli("run", REGION, "-o", store, cwd=work)
+    assert r.returncode == 2 and "variables" in r.stderr
+    r = sweep_cli("compare", REGION, "--set", "control.i0=0.4", "-o", store, cwd=work)
+    assert r.returncode == 2 and "--overwrite" in r.stderr

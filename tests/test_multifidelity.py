@@ -1,0 +1,223 @@
+"""Multi-fidelity sweeps: the full model's values wherever the full model ran, its labels on
+>= 99 % of a small grid, the averaged values elsewhere; the untrusted set is the rule's
+closure; resumes mid-pass reproduce an uninterrupted run value for value; fingerprints and
+`sweep status`; dense batches whose padding changes nothing."""
+
+from __future__ import annotations
+
+import math
+import shutil
+from pathlib import Path
+
+import numpy as np
+import pytest
+import xarray as xr
+from _sweep_cli import run_sweep as sweep_cli
+
+from sweep.batch import evaluate_points
+from sweep.config import ConfigError, load_config
+from sweep.engine import run_sweep
+from sweep.grid import Grid
+from sweep.multifidelity import FULL, Rule
+from sweep.pointwork import evaluate_batch, pad_width
+from sweep.records import Records, pack
+
+CONFIG = """\
+[model]
+kind = "multifidelity"
+magnets = "small"
+
+[control]
+law = "feedback_decay"
+
+[integrator]
+dt = 1e-3
+t_end = 6.0
+
+[grid]
+E0 = [8.0, 16.0, 24.0, 32.0]
+P0 = [-0.6, 0.0, 0.6]
+Delta0 = {start = 0.0, stop = 6.283185307179586, num = 10, endpoint = false}
+i0 = [0.1, 0.35]
+eta = [0.2, 1.0]
+
+[run]
+chunk_points = 60
+"""
+
+
+@pytest.fixture(scope="module")
+def client():
+    from distributed import Client, LocalCluster
+
+    with (
+        LocalCluster(n_workers=2, threads_per_worker=1, processes=True,
+                     dashboard_address="127.0.0.1:0") as cluster,
+        Client(cluster) as c,
+    ):  # fmt: skip
+        yield c
+
+
+@pytest.fixture(scope="module")
+def work(tmp_path_factory) -> Path:
+    d = tmp_path_factory.mktemp("mf")
+    (d / "mf.toml").write_text(CONFIG)
+    return d
+
+
+@pytest.fixture(scope="module")
+def stores(work, client) -> dict[str, Path]:
+    """The multi-fidelity store and the full and averaged sweeps of the same grid."""
+    out = {}
+    for kind in ("multifidelity", "full", "averaged"):
+        cfg = load_config(work / "mf.toml", [f"model.kind='{kind}'"])
+        store = work / f"{kind}.zarr"
+        report = run_sweep(cfg, store, client=client, quiet=True)
+        if kind == "multifidelity":
+            out["report"] = report
+        out[kind] = store
+    return out
+
+
+def _data(store: Path) -> dict[str, np.ndarray]:
+    ds = xr.open_zarr(store, mask_and_scale=False)
+    return {v: ds[v].values for v in ds.data_vars}
+
+
+def test_full_values_where_the_full_model_ran_and_labels_on_99_percent(stores):
+    mf, full, avg = _data(stores["multifidelity"]), _data(stores["full"]), _data(stores["averaged"])
+    by_full = mf["decided_by"] == FULL
+    assert set(np.unique(mf["decided_by"])) == {0, 1} and np.all(mf["done"] == 1)
+    assert 0 < by_full.mean() < 0.6
+    for name in full:
+        if name == "done":
+            continue
+        a, f, v = mf[name], full[name], avg[name]
+        np.testing.assert_array_equal(a[by_full], f[by_full], err_msg=name)
+        np.testing.assert_array_equal(a[~by_full], v[~by_full], err_msg=name)
+    np.testing.assert_array_equal(mf["success_averaged"], avg["success"])
+    agree = np.mean(mf["success"] == full["success"])
+    assert agree >= 0.99, agree
+    # and the multi-fidelity map is better than the averaged one alone
+    assert agree > np.mean(avg["success"] == full["success"])
+
+
+def test_untrusted_set_is_the_rules_closure(stores, work):
+    mf, full = _data(stores["multifidelity"]), _data(stores["full"])
+    cfg = load_config(work / "mf.toml")
+    grid = Grid.from_config(cfg)
+    rule = Rule.from_config(cfg, grid)
+    assert rule.seed_axes == (0, 1, 2) and rule.flood_axes == (0, 1, 2)
+    assert rule.periodic == (2,)  # Delta0 over a full turn
+    closure = rule.closure(mf["success_averaged"], full["success"])
+    np.testing.assert_array_equal(mf["decided_by"] == FULL, closure)
+    seeds = rule.seed(mf["success_averaged"])
+    assert closure.sum() > seeds.sum()  # the flood added points here
+    report = stores["report"].full_pass
+    assert report.untrusted == closure.sum() and report.seeds == seeds.sum()
+    changed = closure & (mf["success_averaged"] != full["success"])
+    assert report.disagree == np.count_nonzero(changed)
+    # dense batches: far fewer tasks than the chunks the untrusted points lie in
+    touched = {c for c, r in grid.iter_regions() if closure[r].any()}
+    assert report.batches <= math.ceil(report.computed / grid.capacity) + len(report.rounds)
+    assert report.batches < len(touched)
+
+
+def _same(a: Path, b: Path) -> None:
+    da, db = _data(a), _data(b)
+    assert set(da) == set(db)
+    for v in da:
+        np.testing.assert_array_equal(da[v], db[v], err_msg=v, strict=True)
+
+
+def test_resume_in_the_full_pass_is_identical(stores, work, client):
+    import zarr
+
+    store = work / "resume_full.zarr"
+    shutil.copytree(stores["multifidelity"], store)
+    g = zarr.open_group(str(store), mode="r+")
+    decided = np.asarray(g["decided_by"][...])
+    full_pts = np.flatnonzero(decided.reshape(-1) == FULL)
+    lost = full_pts[::2]  # half of the full pass never written, the rest checkpointed
+    averaged_pts = np.flatnonzero(decided.reshape(-1) != FULL)
+    for name, value in (("decided_by", 255), ("done", 0)):
+        arr = np.asarray(g[name][...]).reshape(-1)
+        arr[lost] = value
+        arr[averaged_pts] = value  # the final write had not happened either
+        g[name][...] = arr.reshape(decided.shape)
+    t = np.asarray(g["t_stop"][...]).reshape(-1)
+    t[lost] = -1.0  # whatever was there is overwritten by the recomputation
+    g["t_stop"][...] = t.reshape(decided.shape)
+    cfg = load_config(work / "mf.toml")
+    report = run_sweep(cfg, store, client=client, quiet=True)
+    assert report.chunks_computed == 0 and report.full_pass.computed == lost.size
+    _same(store, stores["multifidelity"])
+
+
+def test_resume_in_the_averaged_pass_is_identical(stores, work, client):
+    import zarr
+
+    store = work / "resume_avg.zarr"
+    shutil.copytree(stores["multifidelity"], store)
+    cfg = load_config(work / "mf.toml")
+    grid = Grid.from_config(cfg)
+    g = zarr.open_group(str(store), mode="r+")
+    for c in (0, 7):
+        r = grid.region(c)
+        g["success_averaged"][r] = 255
+        g["P_min"][r] = np.nan
+    g["decided_by"][...] = 255
+    g["done"][...] = 0
+    report = run_sweep(cfg, store, client=client, quiet=True)
+    assert sorted(s["chunk"] for s in report.computed) == [0, 7]
+    _same(store, stores["multifidelity"])
+
+
+def test_finished_store_is_left_alone_and_other_rules_are_refused(stores, work, client):
+    store = stores["multifidelity"]
+    before = {p: p.stat().st_mtime_ns for p in store.rglob("*") if p.is_file()}
+    cfg = load_config(work / "mf.toml")
+    report = run_sweep(cfg, store, client=client, quiet=True)
+    assert report.chunks_computed == 0 and report.full_pass is None
+    assert {p: p.stat().st_mtime_ns for p in store.rglob("*") if p.is_file()} == before
+    other = load_config(work / "mf.toml", ["multifidelity.seed_dims=['P0']"])
+    assert other.fingerprint() != cfg.fingerprint()
+    with pytest.raises(ConfigError, match=r"multifidelity\.seed_dims"):
+        run_sweep(other, store, client=client, quiet=True)
+    with pytest.raises(ConfigError, match=r"model\.kind"):
+        run_sweep(load_config(work / "mf.toml", ["model.kind='full'"]), store, client=client)
+
+
+def test_status_and_config_errors(stores, work):
+    r = sweep_cli("status", stores["multifidelity"], cwd=work)
+    assert r.returncode == 0, r.stderr
+    assert "multifidelity: averaged (envelope) where trusted" in r.stdout
+    assert "averaged pass    480 / 480 points" in r.stdout
+    assert "decided by the full model" in r.stdout and "decided_by     averaged" in r.stdout
+    r = sweep_cli("run", work / "mf.toml", "--set", "multifidelity.seed_dims=['x']", "-o",
+                  work / "bad.zarr", cwd=work)  # fmt: skip
+    assert r.returncode == 2 and not (work / "bad.zarr").exists()
+    assert r.stderr.strip().count("\n") == 0
+    assert "multifidelity.seed_dims" in r.stderr and "allowed: E0, P0, Delta0" in r.stderr
+    r = sweep_cli("run", work / "mf.toml", "--set", "multifidelity.ratio=2", cwd=work)
+    assert r.returncode == 2 and "multifidelity.ratio" in r.stderr
+
+
+def test_a_full_model_config_ignores_the_multifidelity_section(work):
+    plain = load_config(work / "mf.toml", ["model.kind='full'"])
+    tuned = load_config(work / "mf.toml", ["model.kind='full'", "multifidelity.flood_dims=['E0']"])
+    assert plain.fingerprint() == tuned.fingerprint()
+    assert load_config(work / "mf.toml").multifidelity is not None
+
+
+def test_dead_lane_padding_changes_no_value(work):
+    cfg = load_config(work / "mf.toml", ["model.kind='full'", "integrator.t_end=2.0"])
+    coords = cfg.grid_coords()
+    mesh = np.meshgrid(*coords.values(), indexing="ij")
+    pts = {k: m.reshape(-1)[5:16] for k, m in zip(coords, mesh, strict=True)}
+    blob = pack(Records.from_config(cfg))
+    assert pad_width(11, 4096) == 64 and pad_width(4096, 4096) == 4096
+    padded = evaluate_batch(cfg, pts, 64, blob)
+    plain = evaluate_points(cfg, pts)
+    for k in plain:
+        np.testing.assert_array_equal(padded[k], plain[k], err_msg=k)

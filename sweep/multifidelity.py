@@ -202,7 +202,8 @@ class FullPass:
             f"multi-fidelity: {self.untrusted:,} points ({100 * self.untrusted / n:.1f} %) "
             f"decided by the full model ({self.seeds:,} averaged boundary cells, "
             f"{self.untrusted - self.seeds:,} by the flood; {self.disagree:,} verdicts changed), "
-            f"{self.computed:,} computed now in {self.batches} batches, {self.wall_s:.1f} s"
+            f"{self.computed:,} computed now in {self.batches} batches, {self.wall_s:.1f} s "
+            f"(store writes {self.writes_s:.1f} s)"
         )
 
 

@@ -114,7 +114,12 @@ class Batcher:
         n = len(index)
         if n == 0:
             return 0
-        n_batches = max(math.ceil(n / self.batch), min(self.workers, math.ceil(n / MIN_PAD)))
+        # at least one batch per worker when there are enough points, and a whole number of
+        # batches per worker, so that no worker is left alone with the last one
+        n_batches = math.ceil(n / self.batch)
+        if n_batches > 1:
+            n_batches = math.ceil(n_batches / self.workers) * self.workers
+        n_batches = max(n_batches, min(self.workers, math.ceil(n / MIN_PAD)))
         bounds = np.linspace(0, n, n_batches + 1).round().astype(int)
         for a, b in itertools.pairwise(bounds):
             part = {k: np.asarray(v)[a:b] for k, v in points.items()}

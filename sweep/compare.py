@@ -217,7 +217,10 @@ def run_compare(
         if todo:
             client = _client(scheduler, workers, stack)
             _setup_workers(client, scheduler is None)
-            _compute(client, cfg, grid, store, todo, report, quiet, records, compare_chunk)
+            _compute(
+                client, cfg, grid, store, todo, report, quiet, records, compare_chunk,
+                "sweep compare",
+            )  # fmt: skip
     report.wall_s = time.perf_counter() - t_start
     return report
 

@@ -503,7 +503,7 @@ class Config(_Strict):
     def with_model(self, kind: str, **changes: Any) -> Config:
         """with_model(kind, **changes) -> this config with ``model.kind = kind`` and other
         values replaced by dotted keys (``with_model("full", **{"integrator.dt": 5e-4})``),
-        validated; the [multifidelity] section follows the kind."""
+        validated (ConfigError); [multifidelity] is kept (it only acts for that kind)."""
         data = self.model_dump(mode="json", exclude_none=True)
         data["model"]["kind"] = kind
         for key, value in changes.items():

@@ -376,9 +376,11 @@ def _setup_workers(client, pin: bool) -> None:
     client.register_plugin(JaxSetup(cores))
 
 
-def _compute(client, cfg, grid, store, todo, report, quiet, records: Records, task=None) -> None:
+def _compute(
+    client, cfg, grid, store, todo, report, quiet, records: Records, task=None, what="sweep run"
+) -> None:
     """Submit one ``task`` (default ``tasks.compute_chunk``) per chunk of ``todo`` and follow
-    them to the end (progress bar, summaries into ``report``)."""
+    them to the end (progress bar and log lines named ``what``, summaries into ``report``)."""
     from distributed import as_completed
     from tqdm.auto import tqdm
 
@@ -389,9 +391,9 @@ def _compute(client, cfg, grid, store, todo, report, quiet, records: Records, ta
     n_todo_points = sum(grid.chunk_size(c) for c in todo)
     n_workers = len(client.nthreads())
     if n_workers == 0:
-        _log("sweep run: the scheduler has no workers yet; tasks wait until one joins")
+        _log(f"{what}: the scheduler has no workers yet; tasks wait until one joins")
     _log(
-        f"sweep run: {report.store}: {grid.size:,} points in {grid.n_chunks} chunks of "
+        f"{what}: {report.store}: {grid.size:,} points in {grid.n_chunks} chunks of "
         f"{grid.chunks} ({report.chunks_before} already done); computing {len(todo)} chunks "
         f"({n_todo_points:,} points) on {n_workers} workers"
     )
@@ -406,7 +408,7 @@ def _compute(client, cfg, grid, store, todo, report, quiet, records: Records, ta
         total=n_todo_points,
         unit="pt",
         unit_scale=True,
-        desc="sweep run",
+        desc=what,
         disable=quiet,
         dynamic_ncols=True,
         smoothing=0.1,

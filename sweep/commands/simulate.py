@@ -22,6 +22,9 @@ def handle(args: argparse.Namespace) -> int:
     from ..config import load_config
 
     cfg = load_config(args.config, args.overrides)
+    if cfg.model.kind == "multifidelity":  # one trajectory: the model the sweep trusts most
+        print("note: model.kind = 'multifidelity': simulating the full model (6)-(7)")
+        cfg = cfg.with_model("full")
     stem = Path(args.config).stem
     out = Path(args.out) if args.out else Path("outputs") / f"{stem}.traj.nc"
     png = check_figure_path(args.png if args.png else Path("outputs") / f"{stem}.traj.png", "--png")

@@ -205,12 +205,13 @@ def uncertainty_exponent(labels: np.ndarray, missing=None, periodic=()):
     return float(np.polyfit(x, y, 1)[0]), tuple(sizes), tuple(fracs)
 
 
-def entropy_table(store, box: int = DEFAULT_BOX, var: str = "success") -> str:
-    """entropy_table(store, box=5, var="success") -> the `sweep status --entropy` report.
+def entropy_table(store, box: int = DEFAULT_BOX, var: str | None = None) -> str:
+    """entropy_table(store, box=5, var=None) -> the `sweep status --entropy` report.
 
-    One line per slice over the values of the store's last two dimensions: the map over the
-    other dimensions (only fully done slices), its S_b, S_bb, N_b / N, the log 2 verdict and
-    the uncertainty exponent.
+    One line per slice over the values of the store's last two dimensions: the map of ``var``
+    (default ``success``; both models' of a `sweep compare` store) over the other dimensions
+    (fully done slices only), its S_b, S_bb, N_b / N, the log 2 verdict and the uncertainty
+    exponent.
 
     Raises
     ------
@@ -218,12 +219,21 @@ def entropy_table(store, box: int = DEFAULT_BOX, var: str = "success") -> str:
         ``store`` is not a sweep store, or has no variable ``var``.
     """
     from .config import ConfigError
-    from .labels import periodic_dims
-    from .store import DONE, inspect_store, open_group
+    from .store import inspect_store
 
     info = inspect_store(store)
     if info.kind != "sweep":
         raise ConfigError(f"store {str(store)!r} is not a sweep store; give a `sweep run` store")
+    if var is None and info.attrs.get("product") == "compare":
+        return "\n".join(_table(store, info, box, v) for v in ("success_full", "success_averaged"))
+    return _table(store, info, box, var or "success")
+
+
+def _table(store, info, box: int, var: str) -> str:
+    from .config import ConfigError
+    from .labels import periodic_dims
+    from .store import DONE, open_group
+
     g = open_group(store)
     if var not in g:
         raise ConfigError(f"store {str(store)!r} has no variable {var!r}")

@@ -17,6 +17,7 @@ from _sweep_cli import run_sweep as sweep_cli
 from sweep.batch import evaluate_points
 from sweep.config import ConfigError, load_config
 from sweep.engine import run_sweep
+from sweep.entropy import basin_entropy
 from sweep.grid import Grid
 from sweep.multifidelity import FULL, Rule
 from sweep.pointwork import evaluate_batch, pad_width
@@ -188,12 +189,24 @@ def test_finished_store_is_left_alone_and_other_rules_are_refused(stores, work, 
         run_sweep(load_config(work / "mf.toml", ["model.kind='full'"]), store, client=client)
 
 
-def test_status_and_config_errors(stores, work):
-    r = sweep_cli("status", stores["multifidelity"], cwd=work)
+def test_status_entropy_and_config_errors(stores, work):
+    r = sweep_cli("status", stores["multifidelity"], "--entropy", "--box", "3", cwd=work)
     assert r.returncode == 0, r.stderr
     assert "multifidelity: averaged (envelope) where trusted" in r.stdout
     assert "averaged pass    480 / 480 points" in r.stdout
     assert "decided by the full model" in r.stdout and "decided_by     averaged" in r.stdout
+    # one entropy line per (i0, eta) slice, its S_b the one of the stored map
+    success = xr.open_zarr(stores["multifidelity"])["success"].values
+    table = r.stdout[r.stdout.index("basin entropy of 'success'") :].splitlines()[2:]
+    rows = [x.split() for x in table if x.strip()]
+    assert len(rows) == 4
+    for row in rows:
+        i = [0.1, 0.35].index(float(row[0]))
+        j = [0.2, 1.0].index(float(row[1]))
+        e = basin_entropy(success[..., i, j], box=3, periodic=(2,))
+        assert float(row[2]) == pytest.approx(e.S_b, abs=5e-4)
+    r = sweep_cli("status", stores["multifidelity"], "--entropy", "--box", "1", cwd=work)
+    assert r.returncode == 2 and "N >= 2" in r.stderr
     r = sweep_cli("run", work / "mf.toml", "--set", "multifidelity.seed_dims=['x']", "-o",
                   work / "bad.zarr", cwd=work)  # fmt: skip
     assert r.returncode == 2 and not (work / "bad.zarr").exists()
@@ -221,3 +234,28 @@ def test_dead_lane_padding_changes_no_value(work):
     plain = evaluate_points(cfg, pts)
     for k in plain:
         np.testing.assert_array_equal(padded[k], plain[k], err_msg=k)
+
+
+def test_certify_recomputes_each_point_with_the_model_that_decided_it(stores, work, client):
+    from sweep.certify import run_certify
+
+    store = work / "certify_mf.zarr"
+    shutil.copytree(stores["multifidelity"], store)
+    report = run_certify(store, fraction=0.2, seed=1, client=client)
+    assert report.checked == 96
+    assert set(report.steps) == {
+        "full dt/2", "full friction_eps/2", "averaged dt/2", "averaged friction_eps/2"
+    }  # fmt: skip
+    assert "averaged_dt = 0.05 s" in report.steps["averaged dt/2"]
+    assert "dt = 0.0005 s" in report.steps["full dt/2"]
+    # the same points certified in the full and averaged stores give the same verdicts
+    decided = xr.open_zarr(store)["decided_by"].values.reshape(-1)[report.index]
+    for kind, flag in (("full", 1), ("averaged", 0)):
+        twin = work / f"certify_{kind}.zarr"
+        shutil.copytree(stores[kind], twin)
+        pick = report.index[decided == flag]
+        other = run_certify(twin, fraction=1.0, client=client)
+        np.testing.assert_array_equal(
+            other.certified[np.searchsorted(other.index, pick)],
+            report.certified[decided == flag],
+        )

@@ -4,6 +4,8 @@ group in the store; the store still resumes; bad slices are refused."""
 
 from __future__ import annotations
 
+import re
+
 import numpy as np
 import pytest
 import xarray as xr
@@ -122,14 +124,19 @@ def test_quadtree_fills_only_uniform_cells():
 
 
 def test_bad_slices_are_refused(refined):
+    from sweep.config import ConfigError
+
     work, _, store, _ = refined
+    r = sweep_cli("refine", store, "--x", "E0", "--y", "i0", cwd=work)
+    assert r.returncode == 2 and "pick one with --sel P0=VALUE" in r.stderr
+    assert r.stderr.strip().count("\n") == 0
     cases = [
-        (["--x", "E0", "--y", "i0"], "pick one with --sel P0=VALUE"),
-        (["--x", "E0", "--y", "Delta0", "--sel", "P0=0"], "'Delta0' has one value"),
-        (["--x", "E0", "--y", "E0"], "both 'E0'"),
-        (["--x", "E0", "--y", "nope"], "unknown dimension"),
-        (["--x", "E0", "--y", "i0", "--sel", "P0=0", "--levels", "0"], "--levels = 0"),
+        (("E0", "Delta0", ["P0=0"], 3), "'Delta0' has one value"),
+        (("E0", "E0", [], 3), "both 'E0'"),
+        (("E0", "nope", [], 3), "unknown dimension"),
+        (("E0", "i0", ["P0=0"], 0), "--levels = 0"),
+        (("E0", "i0", ["P0=5"], 3), "outside the store's range"),
     ]
-    for args, msg in cases:
-        r = sweep_cli("refine", store, *args, cwd=work)
-        assert r.returncode == 2 and msg in r.stderr, (args, r.stderr)
+    for (x, y, sel, levels), msg in cases:
+        with pytest.raises(ConfigError, match=re.escape(msg)):
+            run_refine(store, x, y, sel=sel, levels=levels)

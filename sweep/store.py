@@ -62,7 +62,8 @@ MULTIFIDELITY_VARIABLES: dict[str, tuple[str, dict[str, Any], int]] = {
         "uint8",
         {
             "units": "1",
-            "long_name": "model whose verdict the point's metrics are (missing: undecided)",
+            "long_name": "decided by the full model (1) or the averaged one (0), whose verdict "
+            "and metrics the point holds (missing: undecided)",
             "flag_values": [0, 1],
             "flag_meanings": "averaged full",
         },

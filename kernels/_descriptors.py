@@ -11,6 +11,8 @@ from typing import NamedTuple
 import jax.numpy as jnp
 from jax import Array
 
+from ._xla_math import divisor_sqrt
+
 
 class EnergyMatrix(NamedTuple):
     """The energy matrix (9): its entries E11, E12, E22 in rad^2/s^2, arrays of one shape."""
@@ -51,6 +53,10 @@ def epq_from_energy_matrix(m: EnergyMatrix) -> tuple[Array, Array, Array]:
     E = E11 + E22, P = (E11 - E22)/E, Q = E12/sqrt(E11 E22). Q is clipped to [-1, 1] and finite
     for a pendulum at rest (E11 E22 is floored at the smallest normal number of its dtype).
 
+    The floor is applied after the square root (``divisor_sqrt``: the same value, sqrt being
+    monotonic), so that XLA compiles a correctly rounded sqrt and divide on every CPU instead
+    of its rsqrt (scalar on AVX2, approximate on AVX-512).
+
     Parameters
     ----------
     m : EnergyMatrix
@@ -64,8 +70,7 @@ def epq_from_energy_matrix(m: EnergyMatrix) -> tuple[Array, Array, Array]:
     """
     E = m.E11 + m.E22
     P = (m.E11 - m.E22) / E
-    prod = m.E11 * m.E22
-    Q = m.E12 / jnp.sqrt(jnp.maximum(prod, jnp.finfo(jnp.result_type(prod)).tiny))
+    Q = m.E12 / divisor_sqrt(m.E11 * m.E22)
     return E, P, jnp.clip(Q, -1.0, 1.0)
 
 
@@ -235,3 +240,27 @@ def epd_from_envelope(w: Array) -> tuple[Array, Array, Array]:
     w1 = w[0] + 1j * w[1]
     w2 = w[2] + 1j * w[3]
     return E, P, jnp.mod(jnp.angle(w1 * jnp.conj(w2)), 2.0 * jnp.pi)
+
+
+#: the synchronous modes by their coherency index Q = cos(Delta) (Section 4.2)
+MODES = {"antiphase": -1.0, "elliptic": 0.0, "inphase": 1.0}
+
+
+def mode_name(Q) -> str:
+    """mode_name(Q) -> the synchronous mode nearest to the coherency index Q (13).
+
+    Q = -1 antiphase, Q = 0 elliptic (Delta = pi/2; the 'rotating' mode of Fig. 13), Q = 1
+    inphase; the boundaries are at Q = -1/2 and 1/2.
+
+    Parameters
+    ----------
+    Q : float
+        Unitless, in [-1, 1].
+
+    Returns
+    -------
+    str
+        "antiphase", "elliptic" or "inphase".
+    """
+    q = float(Q)
+    return min(MODES, key=lambda k: abs(MODES[k] - q))

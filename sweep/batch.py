@@ -9,6 +9,7 @@ from __future__ import annotations
 
 from dataclasses import dataclass
 
+import jax
 import jax.numpy as jnp
 import numpy as np
 
@@ -25,7 +26,8 @@ class Problem:
     Parameters
     ----------
     model : kernels.Model
-        ``kernels.MODELS[cfg.model.form]``.
+        ``kernels.MODELS[cfg.model.form]``; for the full model the one of
+        model.friction_smoothing (``kernels.full_model``).
     controller : kernels.Controller
         The law record bound to its options and the target.
     metrics : tuple of kernels.Metric
@@ -58,6 +60,8 @@ class Problem:
         )
         dtype = np.float32 if cfg.integrator.precision == "float32" else np.float64
         model = K.MODELS[cfg.model.form]
+        if model is K.FULL:
+            model = K.full_model(cfg.model.friction_smoothing)
         return cls(model, ctrl, records.metrics, cfg.model_dt, cfg.integrator.t_end, dtype)
 
 
@@ -124,6 +128,12 @@ def thresholds(cfg: Config) -> K.Thresholds:
     )
 
 
+#: kernels.model_params in one compiled call: op by op, each of its operations compiles a
+#: program of its own on a worker's first chunk (benchmarks/RESULTS.md); the same values (the
+#: rig's numbers are arguments, never folded at compile time)
+_model_params = jax.jit(K.model_params)
+
+
 def evaluate_points(
     cfg: Config,
     points: dict[str, np.ndarray],
@@ -174,7 +184,7 @@ def evaluate_points(
     }
     pts = {k: jnp.asarray(v, prob.dtype) for k, v in pts.items()}
     rig = rig_params(cfg, pts)
-    params = K.model_params(rig, cfg.model.friction_eps)
+    params = _model_params(rig, cfg.model.friction_eps)
     y0 = prob.model.from_epd(pts["E0"], pts["P0"], pts["Delta0"], params)
     kw.setdefault("early_exit", cfg.integrator.early_exit)
     out = K.integrate_metrics(

@@ -137,6 +137,7 @@ def run_certify(
     ConfigError
         Nothing written: not a sweep store, no done point, a bad fraction, a store in use.
     """
+    from .grid import Grid
     from .pointwork import evaluate_on_workers, worker_client
     from .records import Records
     from .store import StoreLock
@@ -151,15 +152,20 @@ def run_certify(
         raise ConfigError(f"store {str(store)!r} is a `sweep compare` store; certify a sweep")
     dims = info.dims
     coords = {d: np.asarray(g[d][...]) for d in dims}
-    done = np.asarray(g["done"][...]) == 1
-    if not done.any():
-        raise ConfigError(f"store {str(store)!r} has no computed point yet; run `sweep run`")
+    grid = Grid(coords, info.chunks)
     with StoreLock(store):
-        success = np.asarray(g["success"][...])
-        t_reach = np.asarray(g["t_reach"][...], np.float64)
+        # chunks that cannot be read (damage: `sweep status --verify` names them) are not done
+        (done, success, t_reach), bad = _read(g, grid, ("done", 0), ("success", 0),
+                                              ("t_reach", np.nan))  # fmt: skip
+        done = done == 1
+        for c in bad:
+            done[grid.region(c)] = False
+        if not done.any():
+            raise ConfigError(f"store {str(store)!r} has no computed point yet; run `sweep run`")
+        t_reach = t_reach.astype(np.float64)
         idx = _select(done, fraction, seed)
         if cfg.model.kind == "multifidelity":
-            decided = np.asarray(g["decided_by"][...]).reshape(-1)[idx]
+            decided = _read(g, grid, ("decided_by", 255))[0][0].reshape(-1)[idx]
             kinds = {"full": decided == 1, "averaged": decided != 1}
         else:
             kinds = {cfg.model.kind: np.ones(idx.size, bool)}
@@ -170,8 +176,7 @@ def run_certify(
         steps: dict[str, str] = {}
         records = Records.from_config(cfg)
         batch = int(np.prod(info.chunks))
-        n_workers = workers if workers is not None else cfg.run.workers
-        with worker_client(n_workers, scheduler, client) as client:
+        with worker_client(workers, scheduler, client, cfg) as client:
             for kind, sel in kinds.items():
                 if not sel.any():
                     continue
@@ -203,14 +208,27 @@ def run_certify(
         attrs["seed"] = int(seed)
         write_annotations(
             store,
+            grid,
             {
-                "certified": (dims, cert.reshape(success.shape), attrs, 255),
-                "t_reach_shift": (dims, moved.reshape(success.shape), dict(SHIFT_ATTRS), np.nan),
+                "certified": (cert.reshape(success.shape), attrs, 255),
+                "t_reach_shift": (moved.reshape(success.shape), dict(SHIFT_ATTRS), np.nan),
             },
-            chunks=info.chunks,
         )
     report.wall_s = time.perf_counter() - t0
     return report
+
+
+def _read(g, grid, *names: tuple[str, object]) -> tuple[list[np.ndarray], set[int]]:
+    """Whole variables of the store ((name, fill) pairs): their values, chunks that cannot
+    be read as the fill, and the set of those chunks."""
+    from .engine import _read_chunks
+
+    out, bad = [], set()
+    for name, fill in names:
+        values, unreadable = _read_chunks(g[name], grid, fill)
+        out.append(values)
+        bad.update(unreadable)
+    return out, bad
 
 
 def summary(report: CertifyReport, dims, coords, limit: int = 40) -> str:

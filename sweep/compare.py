@@ -2,17 +2,21 @@
 where averaging fails.
 
 The paper answers "does the averaged model predict the full one?" with three trajectories
-(Figs. 5, 12, 13); this answers it over whole grids. One chunk task integrates both models on
-its block and writes the comparison store (resumable like a sweep; one chunk = one task):
+(Figs. 5, 12, 13); this answers it over whole grids. A comparison store is a sweep store of
+its own layout (``store.Layout``): one chunk task integrates both models on its block and
+commits it through ``sweep.fencing`` like any sweep chunk, so the run has the engine's
+resume, verification, repair, retries, limits and interrupts (``engine.run_sweep`` with
+``PRODUCT``). Its variables:
 
 - ``success_full``, ``success_averaged``: each model's `success`;
 - ``disagree``: 1 where they differ;
 - ``t_reach_full``, ``t_reach_averaged`` (s) and ``t_reach_diff`` = averaged - full (s; NaN
   unless both reach).
 
-The summary splits the agreement into basin-boundary cells (a grid neighbour along E0, P0 or
-Delta0 has the other full-model label) and interior cells, and by E0, i0 and eta, and names
-the (i0, eta) slices and initial-state ranges where the models disagree most.
+The store's config is the given one with ``model.kind = "full"`` (both models run whatever
+kind it names). The summary splits the agreement into basin-boundary cells (a grid neighbour
+along E0, P0 or Delta0 has the other full-model label) and interior cells, and by E0, i0 and
+eta, and names the (i0, eta) slices and initial-state ranges where the models disagree most.
 """
 
 from __future__ import annotations
@@ -26,11 +30,14 @@ from typing import Any
 import numpy as np
 
 from .config import Config, ConfigError
-from .grid import Grid, check_region
+from .engine import Product, RunReport, run_sweep
+from .grid import Grid
 from .records import Records, unpack
+from .store import Layout, write_chunk
 
 _FLAG = {"flag_values": [0, 1], "flag_meanings": "false true"}
-#: the comparison store's variables: (dtype, CF attributes, declared fill value or None)
+#: the comparison store's variables besides ``done``: (dtype, CF attributes, declared fill
+#: value or None)
 VARIABLES: dict[str, tuple[str, dict[str, Any], object]] = {
     "success_full": ("uint8", {"units": "1", "long_name": "success of the full model (6)-(7)",
                                **_FLAG}, None),
@@ -44,10 +51,8 @@ VARIABLES: dict[str, tuple[str, dict[str, Any], object]] = {
                          float("nan")),
     "t_reach_diff": ("float64", {"units": "s", "long_name": "t_reach of the averaged model minus "
                                  "that of the full model (NaN unless both reach)"}, float("nan")),
-    "done": ("uint8", {"units": "1", "long_name": "point computed", "flag_values": [0, 1],
-                       "flag_meanings": "not_computed computed"}, None),
 }  # fmt: skip
-PRODUCT = "compare"
+NAME = "compare"
 
 
 def default_store(config_path: str | Path) -> Path:
@@ -56,12 +61,12 @@ def default_store(config_path: str | Path) -> Path:
 
 
 def compare_chunk(
-    store: str, cfg: Config, grid: Grid, chunk: int, records: bytes
+    store: str, cfg: Config, grid: Grid, chunk: int, records: bytes, epoch: str
 ) -> dict[str, Any]:
-    """compare_chunk(store, cfg, grid, chunk, records) -> summary: both models on one chunk,
-    its block of the comparison store written (``done`` last). Runs on a worker."""
+    """compare_chunk(store, cfg, grid, chunk, records, epoch) -> summary: both models on one
+    chunk, its block of the comparison store committed under ``epoch`` (``done`` last).
+    Runs on a worker."""
     from .batch import evaluate_points
-    from .store import open_group
 
     t0 = time.perf_counter()
     recs = unpack(records)
@@ -70,11 +75,12 @@ def compare_chunk(
     steps = 0
     for kind in ("full", "averaged"):
         kcfg = cfg.with_model(kind)
-        m = evaluate_points(kcfg, points, pad_to=grid.capacity, records=recs)
+        m = evaluate_points(
+            kcfg, points, pad_to=grid.capacity, records=recs, early_exit=cfg.integrator.early_exit
+        )
         out[kind] = m
         steps += int(np.rint(np.asarray(m["t_stop"], np.float64) / kcfg.model_dt).sum())
     t1 = time.perf_counter()
-    shape = grid.chunk_shape(chunk)
     sf = np.asarray(out["full"]["success"]).astype(np.uint8)
     sa = np.asarray(out["averaged"]["success"]).astype(np.uint8)
     tf = np.asarray(out["full"]["t_reach"], np.float64)
@@ -86,14 +92,8 @@ def compare_chunk(
         "t_reach_full": tf,
         "t_reach_averaged": ta,
         "t_reach_diff": ta - tf,
-        "done": np.ones(sf.shape, np.uint8),
     }
-    region = grid.region(chunk)
-    g = open_group(store, mode="r+")
-    for name in VARIABLES:
-        check_region(region, tuple(g[name].chunks), tuple(g[name].shape), name)
-    for name in VARIABLES:  # done last
-        g[name][region] = values[name].reshape(shape)
+    write_chunk(store, grid, chunk, {}, epoch, (), extra=values)
     return {
         "chunk": chunk,
         "points": len(sf),
@@ -105,124 +105,69 @@ def compare_chunk(
     }
 
 
-def _create(path: Path, cfg: Config, grid: Grid, name: str) -> None:
-    import dask.array as da
-    import xarray as xr
-
-    from .config import dim_attrs
-    from .store import _quiet_zarr, global_attrs
-
-    attrs = dim_attrs()
-    coords = {
-        d: (d, v, {"units": attrs[d][0], "long_name": attrs[d][1]}) for d, v in grid.coords.items()
+def layout(cfg: Config, records: Records) -> Layout:
+    """layout(cfg, records) -> the comparison store's Layout (no metric variables)."""
+    attrs = {
+        "title": f"Full vs averaged model ({cfg.control.law}): `sweep compare`",
+        "product": NAME,
+        "model": "full and averaged",
+        "model_form": f"full (6)-(7) and averaged ({cfg.model.averaged_form})",
+        "dt": cfg.integrator.dt,
+        "averaged_dt": cfg.integrator.averaged_dt,
     }
-    data, encoding = {}, {}
-    for v, (dt, at, fill) in VARIABLES.items():
-        zero = fill if fill is not None else 0
-        data[v] = (grid.dims, da.full(grid.shape, zero, dtype=dt, chunks=grid.chunks), dict(at))
-        encoding[v] = {"chunks": grid.chunks, "_FillValue": fill}
-    g_attrs = global_attrs(cfg.with_model("full"), name, ())
-    g_attrs.update(
-        title=f"Full vs averaged model ({cfg.control.law}): `sweep compare`",
-        product=PRODUCT,
-        config=cfg.to_toml(),
-        config_sha256=cfg.fingerprint(),
-        model="full and averaged",
-        model_form=f"full (6)-(7) and averaged ({cfg.model.averaged_form})",
-        averaged_dt=cfg.integrator.averaged_dt,
-        metrics=[],
-        history=g_attrs["history"].replace("sweep run", "sweep compare"),
-    )
-    ds = xr.Dataset(data, coords=coords, attrs=g_attrs)
-    with _quiet_zarr():
-        ds.to_zarr(str(path), mode="a", compute=False, encoding=encoding, zarr_format=3,
-                   consolidated=True)  # fmt: skip
+    return Layout((), dict(VARIABLES), attrs, program="sweep compare")
+
+
+#: `sweep compare` as a run of the engine
+PRODUCT = Product("sweep compare", "compare:compare_chunk", layout)
+
+
+def compare_config(cfg: Config) -> Config:
+    """compare_config(cfg) -> the config a comparison store holds: ``cfg`` with
+    ``model.kind = "full"`` (its limits then count the full model's steps; ConfigError)."""
+    return cfg if cfg.model.kind == "full" else cfg.with_model("full")
 
 
 def run_compare(
     cfg: Config,
     store: str | Path,
     *,
-    workers: int = 2,
+    workers: int | None = None,
     scheduler: str | None = None,
     overwrite: bool = False,
     quiet: bool = False,
     name: str = "",
-):
-    """run_compare(cfg, store, *, workers, scheduler, overwrite, quiet, name) -> RunReport.
+    client=None,
+    yes: bool = True,
+    command: str = "",
+) -> RunReport:
+    """run_compare(cfg, store, *, workers, scheduler, overwrite, quiet, name, client, yes,
+    command) -> RunReport.
 
-    Creates or resumes the comparison store and computes its missing chunks on Dask workers.
+    Creates or resumes the comparison store and computes the chunks its data do not prove
+    (``engine.run_sweep`` with ``PRODUCT``: the same arguments, checks and errors).
 
     Raises
     ------
     ConfigError
         Nothing written: a store of another config or not a comparison store (without
-        ``overwrite``), a store in use, a bad argument.
+        ``overwrite``), a store in use, a bad argument, a limit exceeded.
+    ChunksFailed, Interrupted
+        As `sweep run`.
     """
-    from contextlib import ExitStack
-
-    from .engine import RunReport, _client, _compute, _setup_workers, check_scheduler
-    from .store import LOCK_NAME, StoreLock, chunks_done, clear_store, inspect_store, open_group
-
-    t_start = time.perf_counter()
-    store = Path(store)
-    if workers < 1:
-        raise ConfigError(f"--workers = {workers}: must be >= 1")
-    scheduler = check_scheduler(scheduler)
-    grid = Grid.from_config(cfg)
-    fingerprint = cfg.fingerprint()
-    records = Records.from_config(cfg)
-
-    def check(info) -> bool:
-        """True when the store at the path is this comparison (resume), False when it is new
-        or replaced (--overwrite); ConfigError when it may not be written."""
-        if info.kind in ("absent", "empty"):
-            return False
-        ours = (
-            info.kind == "sweep"
-            and info.attrs.get("product") == PRODUCT
-            and info.attrs.get("config_sha256") == fingerprint
-            and (info.shape, info.chunks, info.dims) == (grid.shape, grid.chunks, grid.dims)
-            and set(info.variables) == set(VARIABLES)
-        )
-        if ours:
-            return True
-        if info.kind == "foreign" and not (overwrite and (store / LOCK_NAME).exists()):
-            raise ConfigError(
-                f"store {str(store)!r} exists and is not a sweep store; refusing to write "
-                "there; choose another path with -o"
-            )
-        if not overwrite:
-            raise ConfigError(
-                f"store {str(store)!r} holds another config's or another command's results; "
-                "use --overwrite to replace it or -o for another store"
-            )
-        return False
-
-    check(inspect_store(store))
-    with ExitStack() as stack:
-        store.mkdir(parents=True, exist_ok=True)
-        stack.enter_context(StoreLock(store))
-        info = inspect_store(store)
-        resume = check(info)
-        if resume:
-            done = np.asarray(open_group(store)["done"][...])
-            todo = [int(c) for c in np.flatnonzero(~chunks_done(done, grid))]
-        else:
-            if info.kind not in ("absent", "empty"):
-                clear_store(store)
-            _create(store, cfg, grid, name)
-            todo = list(grid.chunk_ids())
-        report = RunReport(store, grid.n_chunks, grid.size, grid.n_chunks - len(todo))
-        if todo:
-            client = _client(scheduler, workers, stack)
-            _setup_workers(client, scheduler is None)
-            _compute(
-                client, cfg, grid, store, todo, report, quiet, records, compare_chunk,
-                "sweep compare",
-            )  # fmt: skip
-    report.wall_s = time.perf_counter() - t_start
-    return report
+    return run_sweep(
+        compare_config(cfg),
+        store,
+        workers=workers,
+        scheduler=scheduler,
+        overwrite=overwrite,
+        quiet=quiet,
+        name=name,
+        client=client,
+        yes=yes,
+        command=command,
+        product=PRODUCT,
+    )
 
 
 def summary(store: str | Path, limit: int = 8) -> str:
@@ -235,21 +180,31 @@ def summary(store: str | Path, limit: int = 8) -> str:
     ConfigError
         Not a comparison store.
     """
+    from .engine import _read_chunks, resume_command
     from .labels import percent, share
     from .store import inspect_store, open_group
     from .trust import boundary_of, by_value_table
 
     info = inspect_store(store)
-    if info.kind != "sweep" or info.attrs.get("product") != PRODUCT:
+    if info.kind != "sweep" or info.attrs.get("product") != NAME:
         raise ConfigError(f"store {str(store)!r} is not a `sweep compare` store")
     g = open_group(store)
     dims = info.dims
     coords = {d: np.asarray(g[d][...]) for d in dims}
-    done = np.asarray(g["done"][...]) == 1
-    sf = np.asarray(g["success_full"][...]).astype(bool)
-    sa = np.asarray(g["success_averaged"][...]).astype(bool)
+    grid = Grid(coords, info.chunks)
+    read = {}
+    bad: set[int] = set()
+    for v, fill in (("done", 0), ("success_full", 0), ("success_averaged", 0),
+                    ("t_reach_diff", np.nan)):  # fmt: skip
+        read[v], unreadable = _read_chunks(g[v], grid, fill)
+        bad.update(unreadable)
+    for c in bad:  # damaged chunks enter no share (`sweep status --verify` names them)
+        read["done"][grid.region(c)] = 0
+    done = read["done"] == 1
+    sf = read["success_full"].astype(bool)
+    sa = read["success_averaged"].astype(bool)
     dis = (sf != sa) & done
-    diff = np.asarray(g["t_reach_diff"][...])
+    diff = read["t_reach_diff"]
     boundary = boundary_of(sf, dims, coords)
     n = int(done.sum())
     lines = [
@@ -265,6 +220,10 @@ def summary(store: str | Path, limit: int = 8) -> str:
         f"disagreements: {int(dis.sum()):,}: full succeeds, averaged fails at "
         f"{int((dis & sf).sum()):,}; averaged succeeds, full fails at {int((dis & sa).sum()):,}",
     ]
+    if bad:
+        lines.append(f"damaged          {len(bad)} chunks cannot be read and are not counted")
+    if n < sf.size:
+        lines.append(f"resume with      {resume_command(info.attrs, store)}")
     both = done & np.isfinite(diff)
     if both.any():
         d = diff[both]

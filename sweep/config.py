@@ -9,6 +9,7 @@ from __future__ import annotations
 import hashlib
 import json
 import math
+import re
 import tomllib
 from pathlib import Path
 from typing import Annotated, Any, Literal
@@ -84,7 +85,13 @@ Positive = Annotated[float, Field(gt=0)]
 
 
 class _Strict(BaseModel):
-    model_config = ConfigDict(extra="forbid", frozen=True)
+    # no inf or NaN anywhere: every number of a config is finite (gains are checked by their
+    # records, grid values by Config._grid_values, each with the value in the message)
+    model_config = ConfigDict(extra="forbid", frozen=True, allow_inf_nan=False)
+
+
+#: rig values that must be strictly positive, in [model.params] and as grid values
+POSITIVE_RIG = ("a", "b", "J", "mgs")
 
 
 class RigOverrides(_Strict):
@@ -107,17 +114,33 @@ class ModelSection(_Strict):
     """[model]: ``kind`` ("full" (6)-(7), "averaged", or "multifidelity": the averaged model
     everywhere and the full model where its verdict is not trusted, see [multifidelity]),
     ``averaged_form`` ("envelope", regular at P = +-1, or "epd", (17)), ``magnets`` (Table 2
-    preset), ``friction_eps`` (rad/s), ``phi_max`` (rad), ``p_singular`` (status 3 of the epd
-    form), ``params``."""
+    preset), ``friction_eps`` (rad/s), ``friction_smoothing`` (the full model's smooth sign:
+    "tanh" or "algebraic"), ``phi_max`` (rad), ``p_singular`` (status 3 of the epd form),
+    ``params``."""
 
     kind: Literal["full", "averaged", "multifidelity"] = "full"
     #: averaged sweeps use the regular envelope form; "epd" is the (E, P, Delta) form (17)
     averaged_form: Literal["envelope", "epd"] = "envelope"
     magnets: Literal["large", "small"] = "small"
     friction_eps: Positive = 1e-3
+    #: the smooth sign of width friction_eps replacing sgn in (7) (kernels.smooth_sgn):
+    #: tanh(v/eps), or the cheaper v/sqrt(v^2 + eps^2); the averaged forms have their own
+    #: averaged friction direction and take only the default
+    friction_smoothing: Literal[K.FRICTION_SMOOTHINGS] = K.FRICTION_SMOOTHINGS[0]
     phi_max: Annotated[float, Field(gt=0, le=math.pi)] = 1.2
     p_singular: Annotated[float, Field(gt=0, lt=1)] = 0.999
     params: RigOverrides = RigOverrides()
+
+    @model_validator(mode="after")
+    def _smoothing_of_the_full_model(self):
+        full = ("full", "multifidelity")  # the full pass of "multifidelity" takes it too
+        if self.kind not in full and self.friction_smoothing != K.FRICTION_SMOOTHINGS[0]:
+            raise ValueError(
+                f"model.friction_smoothing = {self.friction_smoothing!r} applies to the full "
+                f"model only (model.kind = 'full' or 'multifidelity'); the averaged forms take "
+                f"{K.FRICTION_SMOOTHINGS[0]!r}"
+            )
+        return self
 
     @property
     def form(self) -> str:
@@ -231,7 +254,14 @@ class IntegratorSection(_Strict):
         """check_step(name) -> self; ValueError naming both keys unless t_end is a whole
         number of the step ``name`` ("dt" or "averaged_dt")."""
         step = getattr(self, name)
-        n = round(self.t_end / step)
+        ratio = self.t_end / step
+        if not ratio <= MAX_STEPS_CEILING:  # also inf: round() would overflow
+            raise ValueError(
+                f"integrator.t_end = {self.t_end} with integrator.{name} = {step}: {ratio:.3g} "
+                f"steps per trajectory, more than any run can take ({MAX_STEPS_CEILING:.0e}, "
+                "see limits.max_steps)"
+            )
+        n = round(ratio)
         if n < 1 or abs(n * step - self.t_end) > 1e-9 * max(1.0, self.t_end):
             raise ValueError(
                 f"integrator.t_end = {self.t_end} must be a whole multiple of "
@@ -387,12 +417,164 @@ class SimulateSection(_Strict):
         return self.phi1 is not None
 
 
+#: most worker processes a config or --workers may ask for
+MAX_WORKERS = 512
+
+
 class RunSection(_Strict):
     """[run]: ``chunk_points`` (points per task and zarr chunk), ``workers`` (local Dask
-    worker processes)."""
+    worker processes), ``retries`` and ``retry_backoff`` (s) for a failing chunk."""
 
     chunk_points: Annotated[int, Field(ge=1, le=1_000_000)] = 4096
-    workers: Annotated[int, Field(ge=1, le=512)] = 2
+    workers: Annotated[int, Field(ge=1, le=MAX_WORKERS)] = 2
+    #: attempts of a failing chunk after its first (a worker killed by it, an OSError)
+    retries: Annotated[int, Field(ge=0, le=10)] = 2
+    #: seconds before a chunk's first retry, doubled for each further one
+    retry_backoff: Annotated[float, Field(ge=0, le=600)] = 2.0
+
+
+# -- limits (a validator block: what no config may ask for, and what needs --yes) ------------
+
+#: hard ceiling of steps per trajectory whatever limits.max_steps says (int64 step counters)
+MAX_STEPS_CEILING = 1e12
+
+
+class LimitsSection(_Strict):
+    """[limits]: bounds a run must stay within (hard) and sizes that need `--yes` (soft)."""
+
+    #: steps per trajectory, t_end / dt (hard)
+    max_steps: Annotated[int, Field(ge=1, le=int(MAX_STEPS_CEILING))] = 10_000_000
+    #: grid points (hard)
+    max_points: Annotated[int, Field(ge=1, le=10**10)] = 100_000_000
+    #: estimated store size, GB of uncompressed variables (hard)
+    max_store_gb: Annotated[float, Field(gt=0, le=1e6)] = 100.0
+    #: grid points above which `sweep run` asks for --yes
+    confirm_points: Annotated[int, Field(ge=1)] = 10_000_000
+    #: estimated core-hours (every step of every point, no early exit) above which --yes
+    confirm_core_hours: Annotated[float, Field(gt=0)] = 24.0
+
+
+def _grid_length(spec) -> int:
+    """Number of values of a grid entry without building them."""
+    if isinstance(spec, RangeSpec):
+        return spec.num
+    if isinstance(spec, list | tuple):
+        return len(spec)
+    return 1
+
+
+# -- [cluster]: where the workers come from ---------------------------------------------------
+
+#: least memory a worker process may get (a JAX worker with a compiled chunk takes ~0.3-0.5 GB)
+MIN_WORKER_MEMORY = 512 * 2**20
+_UNITS = {"B": 1, "kB": 10**3, "KB": 10**3, "MB": 10**6, "GB": 10**9, "TB": 10**12,
+          "KiB": 2**10, "MiB": 2**20, "GiB": 2**30, "TiB": 2**40}  # fmt: skip
+
+
+def _bytes(size: str) -> float:
+    m = re.match(r"^(\d+(?:\.\d+)?)\s*([A-Za-z]+)$", size.strip())
+    return float(m[1]) * _UNITS[m[2]] if m and m[2] in _UNITS else math.nan
+
+
+_MEMORY = re.compile(r"^\d+(\.\d+)?\s*(B|kB|KB|MB|GB|TB|KiB|MiB|GiB|TiB)$")
+_WALLTIME = re.compile(r"^(\d+-)?\d{1,3}:[0-5]\d:[0-5]\d$")
+_ENV_NAME = re.compile(r"^[A-Za-z_][A-Za-z0-9_]*$")
+
+
+class ClusterSection(_Strict):
+    """[cluster]: local processes (default), a running scheduler, or batch jobs through
+    dask-jobqueue (SLURM, PBS) with one single-threaded worker process per core."""
+
+    kind: Literal["local", "scheduler", "slurm", "pbs"] = "local"
+    #: kind = "scheduler": the scheduler's address (--scheduler wins)
+    address: str | None = None
+    #: batch kinds: queue (partition), account, resources of ONE job
+    queue: str | None = None
+    account: str | None = None
+    cores: Annotated[int, Field(ge=1, le=1024)] = 8
+    #: memory of one job (default: 2 GB per core); each worker process gets memory / cores
+    memory: str | None = None
+    walltime: str = "01:00:00"
+    jobs: Annotated[int, Field(ge=1, le=10_000)] = 1
+    #: the worker environment: its python, shell lines run before it, environment variables
+    python: str | None = None
+    prologue: list[str] = []
+    env: dict[str, str] = {}
+    #: network interface of the workers (e.g. "ib0"), extra scheduler directives, log folder
+    interface: str | None = None
+    directives: list[str] = []
+    log_directory: str | None = None
+
+    @field_validator("memory")
+    @classmethod
+    def _memory(cls, v: str | None) -> str | None:
+        if v is not None and not _MEMORY.match(v.strip()):
+            raise ValueError(f'cluster.memory = {v!r}: expected a size such as "8GB" or "512MiB"')
+        return None if v is None else v.strip()
+
+    @property
+    def job_memory(self) -> str:
+        """The memory of one job: ``memory``, or 2 GB per core."""
+        return self.memory or f"{2 * self.cores}GB"
+
+    @field_validator("walltime")
+    @classmethod
+    def _walltime(cls, v: str) -> str:
+        if not _WALLTIME.match(v.strip()):
+            raise ValueError(
+                f'cluster.walltime = {v!r}: expected HH:MM:SS or D-HH:MM:SS, e.g. "01:00:00"'
+            )
+        return v.strip()
+
+    @field_validator("env")
+    @classmethod
+    def _env(cls, v: dict[str, str]) -> dict[str, str]:
+        for key in v:
+            if not _ENV_NAME.match(key):
+                raise ValueError(f"cluster.env key {key!r} is not an environment variable name")
+        return v
+
+    @model_validator(mode="after")
+    def _per_worker_memory(self):
+        per_worker = _bytes(self.job_memory) / self.cores
+        if per_worker < MIN_WORKER_MEMORY:
+            raise ValueError(
+                f"cluster.memory = {self.job_memory!r} for cluster.cores = {self.cores}: "
+                f"{per_worker / 2**20:.0f} MiB per worker process, below the "
+                f"{MIN_WORKER_MEMORY / 2**20:.0f} MiB a JAX worker needs; give more memory"
+            )
+        return self
+
+    @model_validator(mode="after")
+    def _address(self):
+        if self.kind == "scheduler" and not self.address:
+            raise ValueError(
+                "cluster.address is missing: cluster.kind = 'scheduler' needs the address of a "
+                'running scheduler, e.g. "tcp://10.0.0.1:8786" (or give --scheduler)'
+            )
+        return self
+
+
+#: settings that cannot change a result, left out of the fingerprint (section -> keys; None:
+#: the whole section): where and how fast a sweep runs, and how big it may be
+NON_RESULT_KEYS: dict[str, tuple[str, ...] | None] = {
+    "run": ("workers", "retries", "retry_backoff"),
+    "limits": None,
+    "cluster": None,
+    "multifidelity": ("checkpoint_s",),
+}
+
+
+def result_settings(data: dict) -> dict:
+    """A config's model_dump without the NON_RESULT_KEYS (a new dict)."""
+    out = {k: dict(v) if isinstance(v, dict) else v for k, v in data.items()}
+    for section, keys in NON_RESULT_KEYS.items():
+        if keys is None:
+            out.pop(section, None)
+        elif isinstance(out.get(section), dict):
+            for key in keys:
+                out[section].pop(key, None)
+    return out
 
 
 class MultifidelitySection(_Strict):
@@ -405,11 +587,14 @@ class MultifidelitySection(_Strict):
     full model disagrees with the averaged one makes its grid neighbours untrusted too,
     repeated until no new disagreement turns up (default: ``seed_dims``; [] turns the flood
     off). ``batch_points``: points per full-model task (default: run.chunk_points).
+    ``checkpoint_s``: seconds between two commits of the full pass's results (what a kill may
+    cost of that pass; not part of the fingerprint).
     """
 
     seed_dims: list[str] | None = None
     flood_dims: list[str] | None = None
     batch_points: Annotated[int, Field(ge=1, le=1_000_000)] | None = None
+    checkpoint_s: Annotated[float, Field(ge=0, le=86_400)] = 60.0
 
 
 class Config(_Strict):
@@ -423,6 +608,8 @@ class Config(_Strict):
     grid: GridSection = GridSection()
     simulate: SimulateSection = SimulateSection()
     run: RunSection = RunSection()
+    limits: LimitsSection = LimitsSection()
+    cluster: ClusterSection = ClusterSection()
     #: [multifidelity]: defaults filled when model.kind = "multifidelity"; ignored otherwise
     multifidelity: MultifidelitySection | None = None
 
@@ -435,6 +622,30 @@ class Config(_Strict):
             if kind == "multifidelity" and data.get("multifidelity") is None:
                 data = {**data, "multifidelity": {}}
         return data
+
+    @model_validator(mode="after")
+    def _limits(self):
+        # before the grid values are built: a 1e21-point grid must not allocate anything;
+        # the steps of the finest model the run integrates (multifidelity: the full model's)
+        key = self.finest_dt_key
+        dt = getattr(self.integrator, key)
+        steps = self.integrator.t_end / dt
+        if steps > self.limits.max_steps:
+            raise ValueError(
+                f"integrator.t_end = {self.integrator.t_end} with integrator.{key}"
+                f" = {dt}: {steps:.3g} steps per trajectory, more than "
+                f"limits.max_steps = {self.limits.max_steps}; shorten t_end, take a longer step "
+                "or raise the limit"
+            )
+        lengths = {k: _grid_length(v) for k, v in self.grid.entries().items()}
+        points = math.prod(lengths.values())
+        if points > self.limits.max_points:
+            shape = " x ".join(f"{k} {n}" for k, n in lengths.items())
+            raise ValueError(
+                f"grid = {shape}: {points:.3g} points, more than limits.max_points = "
+                f"{self.limits.max_points}; make the grid coarser or raise the limit"
+            )
+        return self
 
     @model_validator(mode="after")
     def _averaged_step(self):
@@ -464,7 +675,8 @@ class Config(_Strict):
         for name, spec in self.grid.entries().items():
             vals = grid_values(name, spec)
             if not np.all(np.isfinite(vals)):
-                raise ValueError(f"grid.{name} has non-finite values")
+                bad = vals[~np.isfinite(vals)][0]
+                raise ValueError(f"grid.{name} = {bad}: every grid value must be finite")
             if name in _INITIAL_DIMS:
                 _, _, lo, hi, rule = _INITIAL_DIMS[name]
                 bad = vals[(vals < lo) | (vals > hi) | ((name == "E0") & (vals == 0))]
@@ -476,6 +688,11 @@ class Config(_Strict):
                         raise ValueError(
                             f"grid.{name} = {v:g} is out of range; allowed: {gains[name].rule}"
                         )
+            elif name in POSITIVE_RIG and np.any(vals <= 0):
+                raise ValueError(
+                    f"grid.{name} = {vals.min():g}: must be > 0 (a rig with {name} = 0 has no "
+                    "finite dynamics)"
+                )
             elif name in K.RIG_FIELDS and np.any(vals < 0):
                 raise ValueError(f"grid.{name} = {vals.min():g} must be >= 0")
             if len(np.unique(vals)) != len(vals):
@@ -500,12 +717,21 @@ class Config(_Strict):
         the first pass of "multifidelity")."""
         return "dt" if self.model.kind == "full" else "averaged_dt"
 
+    @property
+    def finest_dt_key(self) -> str:
+        """The [integrator] key of the smallest step a run of this config takes: "dt" where
+        the full model runs (full, and the full pass of multifidelity), else "averaged_dt"."""
+        return "averaged_dt" if self.model.kind == "averaged" else "dt"
+
     def with_model(self, kind: str, **changes: Any) -> Config:
         """with_model(kind, **changes) -> this config with ``model.kind = kind`` and other
         values replaced by dotted keys (``with_model("full", **{"integrator.dt": 5e-4})``),
-        validated (ConfigError); [multifidelity] is kept (it only acts for that kind)."""
+        validated (ConfigError); [multifidelity] is kept (it only acts for that kind); the
+        averaged model takes the default friction_smoothing (it has no smooth sign)."""
         data = self.model_dump(mode="json", exclude_none=True)
         data["model"]["kind"] = kind
+        if kind == "averaged":
+            data["model"].pop("friction_smoothing", None)
         for key, value in changes.items():
             node = data
             *path, last = key.split(".")
@@ -552,9 +778,10 @@ class Config(_Strict):
 
     def fingerprint(self) -> str:
         """fingerprint() -> hex sha256 of the canonical config minus settings that cannot
-        change results (run.workers): two configs with equal fingerprints give the same store."""
-        data = self.model_dump(mode="json")
-        data["run"].pop("workers", None)
+        change results (NON_RESULT_KEYS: workers, retries, limits, cluster, the multi-fidelity
+        checkpoint interval; [multifidelity] unless model.kind is "multifidelity"): two configs
+        with equal fingerprints give the same store."""
+        data = result_settings(self.model_dump(mode="json"))
         if self.model.kind != "multifidelity":  # [multifidelity] changes nothing then
             data.pop("multifidelity", None)
         blob = json.dumps(data, sort_keys=True, separators=(",", ":"))

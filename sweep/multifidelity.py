@@ -1,17 +1,26 @@
 """Multi-fidelity sweeps (``model.kind = "multifidelity"``): the averaged model everywhere, the
 full model (6)-(7) only where the averaged verdict is not trusted.
 
-Two passes over one store (the same `sweep run`, resumable, one fingerprint):
+Two passes over one store (the same `sweep run`, resumable, one fingerprint), every write a
+fenced, checksummed chunk commit under the run's epoch (``sweep.fencing``):
 
 1. *Averaged pass*: one chunk task per chunk, as any sweep, with the averaged model; it
-   writes every metric variable and ``success_averaged`` (written last: a chunk whose
-   ``success_averaged`` is complete is done with this pass).
-2. *Full pass*: the untrusted points, packed into dense batches wherever they lie on the grid
-   (``sweep.pointwork``: one task per batch of up to ``multifidelity.batch_points`` points,
-   padded with dead lanes), integrated with the full model; the client writes their metrics
-   over the averaged ones and sets ``decided_by``. ``done`` becomes 1 at a point once its
-   final value is in the store: at once for a full-model point, for an averaged one when the
-   rule has run to its end (only then is it known that the point stays averaged).
+   commits every metric variable and ``success_averaged`` (renamed last) and leaves
+   ``decided_by`` and ``done`` unwritten: the chunk is *staged* (``sweep.integrity``).
+2. *Full pass* (on the client, once every chunk's averaged pass is proven): the untrusted
+   points, packed into dense batches wherever they lie on the grid (``sweep.pointwork``: one
+   task per batch of up to ``multifidelity.batch_points`` points, padded with dead lanes,
+   retried like chunks), integrated with the full model. Their results are committed chunk
+   by chunk at least every ``multifidelity.checkpoint_s`` seconds: the metric variables with
+   the full values at those points and ``decided_by`` = full there (renamed last). Once the
+   rule has run to its end, each chunk's final ``decided_by`` (full or averaged at every
+   point) and its ``done`` block are committed (``done`` last): a chunk is done when every
+   point's final value is in the store.
+
+A kill at any moment leaves chunks whose averaged pass is proven or not, full-model points
+committed or not, chunks final or not; the resume verifies the store, computes the averaged
+pass of the chunks it does not prove, and the full pass takes the committed full-model
+points as known and computes the others.
 
 The rule (which points are untrusted), measured on the default grid (benchmarks/RESULTS.md,
 "Multi-fidelity"): the averaged model's errors sit where its map has a boundary, but not only
@@ -43,26 +52,28 @@ from typing import Any
 import numpy as np
 
 from .config import Config
+from .engine import ChunksFailed, Product
+from .fencing import write_chunk_fenced
 from .grid import Grid, check_region
 from .labels import axes_of, boundary_mask, dilate, periodic_dims
 from .records import Records, unpack
-from .store import DONE, encode_metrics, open_group
+from .store import DONE, _quiet_zarr, layout_for, open_group, write_chunk
 
 #: decided_by flag values (store.MULTIFIDELITY_VARIABLES) and the fill of an undecided point
 AVERAGED, FULL, UNSET = 0, 1, 255
-#: seconds between two writes of the full pass's results (what a resume keeps)
-CHECKPOINT_S = 60.0
-
 
 # -- the averaged pass ------------------------------------------------------------------------
 
 
-def task(store: str, cfg: Config, grid: Grid, chunk: int, records: bytes) -> dict[str, Any]:
-    """task(store, cfg, grid, chunk, records) -> summary: the averaged pass of one chunk
-    (runs on a worker; the same summary as ``tasks.compute_chunk``).
+def task(
+    store: str, cfg: Config, grid: Grid, chunk: int, records: bytes, epoch: str
+) -> dict[str, Any]:
+    """task(store, cfg, grid, chunk, records, epoch) -> summary: the averaged pass of one
+    chunk (runs on a worker; the same summary as ``tasks.compute_chunk``).
 
-    Writes every metric variable of the chunk's block with the averaged model's values,
-    then ``success_averaged``; ``done`` and ``decided_by`` stay unset.
+    Commits every metric variable of the chunk's block with the averaged model's values and
+    ``success_averaged`` (renamed last), fenced by ``epoch``; ``done`` and ``decided_by``
+    stay unwritten (the full pass completes the chunk).
     """
     from .batch import evaluate_points  # JAX: loaded on the worker, never in the client
 
@@ -74,16 +85,11 @@ def task(store: str, cfg: Config, grid: Grid, chunk: int, records: bytes) -> dic
         acfg, points, pad_to=grid.capacity, records=recs, early_exit=cfg.integrator.early_exit
     )
     t1 = time.perf_counter()
-    region = grid.region(chunk)
-    g = open_group(store, mode="r+")
-    names = [m.name for m in recs.metrics]
-    for name in (*names, "success_averaged"):
-        check_region(region, tuple(g[name].chunks), tuple(g[name].shape), name)
-    shape = grid.chunk_shape(chunk)
-    values = encode_metrics(metrics, shape, recs.metrics)
-    for name in names:
-        g[name][region] = values[name]
-    g["success_averaged"][region] = values["success"].astype(np.uint8)
+    sa = np.asarray(metrics["success"]).astype(np.uint8)
+    write_chunk(
+        store, grid, chunk, metrics, epoch, recs.metrics, extra={"success_averaged": sa},
+        done=False,
+    )  # fmt: skip
     t2 = time.perf_counter()
     steps = int(np.rint(np.asarray(metrics["t_stop"], np.float64) / acfg.model_dt).sum())
     return {
@@ -95,13 +101,6 @@ def task(store: str, cfg: Config, grid: Grid, chunk: int, records: bytes) -> dic
         "write_s": t2 - t1,
         "worker": f"{socket.gethostname()}:{os.getpid()}",
     }
-
-
-def chunks_to_average(store: str | Path, grid: Grid) -> list[int]:
-    """chunks_to_average(store, grid) -> the chunks whose averaged pass is not complete
-    (``success_averaged`` not written at every point)."""
-    sa = np.asarray(open_group(store)["success_averaged"][...])
-    return [c for c, r in grid.iter_regions() if np.any(sa[r] == UNSET)]
 
 
 # -- the rule -----------------------------------------------------------------------------------
@@ -182,6 +181,8 @@ class FullPass:
         Full-model trajectory-steps taken.
     wall_s : float
         Wall time of the pass, s.
+    commits : int
+        Chunk commits into the store (checkpoints and the final ``decided_by``/``done``).
     """
 
     seeds: int = 0
@@ -193,6 +194,7 @@ class FullPass:
     wall_s: float = 0.0
     grid_size: int = 0
     writes_s: float = 0.0
+    commits: int = 0
     rounds: list[int] = field(default_factory=list)
 
     def line(self) -> str:
@@ -203,7 +205,7 @@ class FullPass:
             f"decided by the full model ({self.seeds:,} averaged boundary cells, "
             f"{self.untrusted - self.seeds:,} by the flood; {self.disagree:,} verdicts changed), "
             f"{self.computed:,} computed now in {self.batches} batches, {self.wall_s:.1f} s "
-            f"(store writes {self.writes_s:.1f} s)"
+            f"({self.commits} chunk commits, {self.writes_s:.1f} s)"
         )
 
 
@@ -226,50 +228,95 @@ def _flat_to_chunks(grid: Grid, idx: np.ndarray):
         yield c, region, local, sel
 
 
-def _write_full(g, grid: Grid, idx: np.ndarray, values: dict[str, np.ndarray], records) -> None:
-    """Write full-model metrics at flat indices ``idx``: the metric variables, then
-    ``decided_by`` = full, then ``done`` (read-modify-write of each touched chunk)."""
-    for _, region, local, sel in _flat_to_chunks(grid, idx):
-        for m in records.metrics:
-            arr = g[m.name]
-            block = np.asarray(arr[region])
-            block[local] = np.asarray(values[m.name][sel]).astype(m.dtype)
-            arr[region] = block
-        for name, flag in (("decided_by", FULL), (DONE, 1)):
-            arr = g[name]
-            block = np.asarray(arr[region])
-            block[local] = flag
-            arr[region] = block
+class _Commits:
+    """The full pass's results on their way into the store: buffered on the client, committed
+    chunk by chunk (``flush``), each commit fenced by the run's epoch."""
+
+    def __init__(self, store: Path, grid: Grid, records: Records, epoch: str, decided):
+        self.store, self.grid, self.records, self.epoch = store, grid, records, epoch
+        self.decided = decided  # the store's decided_by, kept up to date by the commits
+        self.idx: list[np.ndarray] = []
+        self.values: list[dict[str, np.ndarray]] = []
+        self.seconds = 0.0
+        self.commits = 0
+
+    def add(self, idx: np.ndarray, metrics: dict[str, np.ndarray]) -> None:
+        self.idx.append(np.asarray(idx))
+        self.values.append(metrics)
+
+    def flush(self) -> None:
+        """Commit every buffered result: per touched chunk, its metric blocks with the full
+        values at those points and ``decided_by`` = full there (renamed last)."""
+        if not self.idx:
+            return
+        t = time.perf_counter()
+        idx = np.concatenate(self.idx)
+        vals = {k: np.concatenate([v[k] for v in self.values]) for k in self.values[0]}
+        g = open_group(self.store)
+        grid = self.grid
+        for chunk, region, local, sel in _flat_to_chunks(grid, idx):
+            blocks: dict[str, np.ndarray] = {}
+            with _quiet_zarr():
+                for m in self.records.metrics:
+                    block = np.array(g[m.name][region])
+                    block[local] = np.asarray(vals[m.name][sel]).astype(m.dtype)
+                    blocks[m.name] = block
+                decided = np.array(self.decided[region], dtype=np.uint8)
+                decided[local] = FULL
+                blocks["decided_by"] = decided
+                write_chunk_fenced(
+                    self.store, grid.block_index(chunk), region, blocks, self.epoch,
+                    last="decided_by", check=check_region,
+                )  # fmt: skip
+            self.decided[region] = decided
+            self.commits += 1
+        self.idx.clear()
+        self.values.clear()
+        self.seconds += time.perf_counter() - t
 
 
-def _write_final(g, grid: Grid, untrusted: np.ndarray) -> None:
-    """Every point decided: ``decided_by`` (full where untrusted, else averaged), then
-    ``done`` = 1, chunk by chunk."""
-    for _, region in grid.iter_regions():
-        g["decided_by"][region] = np.where(untrusted[region], FULL, AVERAGED).astype(np.uint8)
-    for _, region in grid.iter_regions():
-        g[DONE][region] = np.ones(tuple(s.stop - s.start for s in region), np.uint8)
+def _read(g, name: str, grid: Grid, fill) -> np.ndarray:
+    """A whole variable; chunks that cannot be read (damage) as ``fill``."""
+    from .engine import _read_chunks
+
+    return _read_chunks(g[name], grid, fill)[0]
 
 
-def full_pass(client, cfg: Config, grid: Grid, store, records: Records, quiet: bool) -> FullPass:
-    """full_pass(client, cfg, grid, store, records, quiet) -> FullPass: run the rule and the
-    full model on the untrusted points (the averaged pass is complete), write the results.
+def full_pass(
+    client, cfg: Config, grid: Grid, store, records: Records, epoch: str, quiet: bool
+) -> FullPass:
+    """full_pass(client, cfg, grid, store, records, epoch, quiet) -> FullPass: run the rule
+    and the full model on the untrusted points (every chunk's averaged pass is proven), and
+    commit the results and the final ``decided_by`` and ``done`` under ``epoch``.
 
     Full-model points already in the store (``decided_by`` = full: an interrupted run) are
     not computed again; their verdicts enter the rule as if they had just been computed.
+
+    Raises
+    ------
+    ChunksFailed
+        Batches kept failing after their retries; every result that came back is committed.
+    Interrupted, KeyboardInterrupt
+        The results that came back are committed first.
     """
     from tqdm.auto import tqdm
 
+    from .interrupts import ignoring_signals
     from .pointwork import Batcher
 
     t0 = time.perf_counter()
-    g = open_group(store, mode="r+")
-    averaged = np.asarray(g["success_averaged"][...])
+    store = Path(store)
+    g = open_group(store)
+    averaged = _read(g, "success_averaged", grid, UNSET)
     if np.any(averaged == UNSET):
-        raise RuntimeError("the averaged pass is not complete; run `sweep run` again")
-    decided = np.asarray(g["decided_by"][...])
+        bad = [c for c, r in grid.iter_regions() if np.any(averaged[r] == UNSET)]
+        raise RuntimeError(
+            f"the averaged pass is not complete in chunks {bad[:10]}; run `sweep repair {store}`"
+        )
+    decided = _read(g, "decided_by", grid, UNSET)
+    done = _read(g, DONE, grid, 0)
     known = decided == FULL
-    full = np.where(known, np.asarray(g["success"][...]), UNSET).astype(np.uint8)
+    full = np.where(known, _read(g, "success", grid, 0), UNSET).astype(np.uint8)
     rule = Rule.from_config(cfg, grid)
     untrusted = rule.seed(averaged)
     report = FullPass(seeds=int(untrusted.sum()), grid_size=grid.size)
@@ -284,11 +331,16 @@ def full_pass(client, cfg: Config, grid: Grid, store, records: Records, quiet: b
     fcfg = cfg.with_model("full")
     mf = cfg.multifidelity
     batch = mf.batch_points if mf is not None and mf.batch_points else grid.capacity
-    batcher = Batcher(client, fcfg, records, batch)
+    every = mf.checkpoint_s if mf is not None else 60.0
+    batcher = Batcher(client, fcfg, records, batch, label="sweep run: full model")
     workers = batcher.workers
-    buffer_idx: list[np.ndarray] = []
-    buffer_val: list[dict[str, np.ndarray]] = []
-    last_write = time.perf_counter()
+    commits = _Commits(store, grid, records, epoch, decided)
+    last_commit = time.perf_counter()
+    if len(pending):
+        _log(
+            f"sweep run: full model on {len(pending):,} untrusted points "
+            f"({int(known.sum()):,} already in the store)"
+        )
     bar = tqdm(
         total=len(pending), unit="pt", unit_scale=True, desc="full model", disable=quiet,
         dynamic_ncols=True, file=sys.stderr,
@@ -300,73 +352,91 @@ def full_pass(client, cfg: Config, grid: Grid, store, records: Records, quiet: b
         report.batches += batcher.submit(points, idx)
         report.rounds.append(len(idx))
 
-    def flush() -> None:
-        if buffer_idx:
-            t = time.perf_counter()
-            idx = np.concatenate(buffer_idx)
-            vals = {k: np.concatenate([v[k] for v in buffer_val]) for k in buffer_val[0]}
-            _write_full(g, grid, idx, vals, records)
-            buffer_idx.clear()
-            buffer_val.clear()
-            report.writes_s += time.perf_counter() - t
-
     try:
         if len(pending):
             submit(pending)
         queued: list[np.ndarray] = []
-        while batcher.in_flight:
-            for idx, metrics in batcher.results():
-                succ = np.asarray(metrics["success"]).astype(np.uint8)
-                full.flat[idx] = succ
-                known.flat[idx] = True
-                report.computed += len(idx)
-                report.steps += int(np.rint(np.asarray(metrics["t_stop"]) / fcfg.model_dt).sum())
-                buffer_idx.append(idx)
-                buffer_val.append(metrics)
-                bar.update(len(idx))
-                # the flood: neighbours of new disagreements (and, after a resume, of stored
-                # full verdicts that the flood reaches)
-                src = np.zeros(grid.shape, bool)
-                src.flat[idx[succ != averaged.flat[idx]]] = True
-                while src.any():
-                    new = rule.spread(src, untrusted)
-                    untrusted |= new
-                    src = new & known & (full != averaged)
-                    fresh = np.flatnonzero(new & ~known)
-                    if fresh.size:
-                        queued.append(fresh)
-                        bar.total += fresh.size
-                waiting = sum(q.size for q in queued)
-                if queued and (batcher.in_flight < workers or waiting >= batch):
-                    submit(np.unique(np.concatenate(queued)))
-                    queued.clear()
-                if time.perf_counter() - last_write > CHECKPOINT_S:
-                    flush()
-                    last_write = time.perf_counter()
-            if queued:  # the last results left a few points: submit them
+        for idx, metrics in batcher.results():
+            succ = np.asarray(metrics["success"]).astype(np.uint8)
+            full.flat[idx] = succ
+            known.flat[idx] = True
+            report.computed += len(idx)
+            report.steps += int(np.rint(np.asarray(metrics["t_stop"]) / fcfg.model_dt).sum())
+            commits.add(idx, metrics)
+            bar.update(len(idx))
+            # the flood: neighbours of new disagreements (and, after a resume, of stored
+            # full verdicts that the flood reaches)
+            src = np.zeros(grid.shape, bool)
+            src.flat[idx[succ != averaged.flat[idx]]] = True
+            while src.any():
+                new = rule.spread(src, untrusted)
+                untrusted |= new
+                src = new & known & (full != averaged)
+                fresh = np.flatnonzero(new & ~known)
+                if fresh.size:
+                    queued.append(fresh)
+                    bar.total += fresh.size
+            waiting = sum(q.size for q in queued)
+            if queued and (batcher.in_flight < workers or waiting >= batch):
                 submit(np.unique(np.concatenate(queued)))
                 queued.clear()
-        flush()
+            if time.perf_counter() - last_commit >= every:
+                commits.flush()
+                last_commit = time.perf_counter()
+        if queued and not batcher.failed:  # submitted once fewer batches than workers run
+            raise RuntimeError("the full pass ended with untrusted points not submitted")
+    except KeyboardInterrupt:
+        with ignoring_signals():  # keep what came back: a resume does not compute it again
+            commits.flush()
+        raise
     finally:
         bar.close()
+    commits.flush()
+    if batcher.failed:
+        lost = sum(batcher.failed_points.values())
+        causes = "; ".join(f"batch {b}: {why}" for b, why in sorted(batcher.failed.items())[:3])
+        raise ChunksFailed(
+            None,
+            cfg.run.retries + 1,
+            f"{len(batcher.failed)} full-model batches ({lost:,} points) failed "
+            f"{cfg.run.retries + 1} times ({causes}); the averaged pass and "
+            f"{int(known.sum()):,} full-model points are saved; run the same command to "
+            "compute the rest",
+        )
+    # every point decided: the final decided_by and done, chunk by chunk (done last)
     t = time.perf_counter()
-    _write_final(g, grid, untrusted)
-    report.writes_s += time.perf_counter() - t
-    report.untrusted = int(untrusted.sum())
-    report.disagree = int(np.count_nonzero(untrusted & (full != averaged)))
+    final = np.where(untrusted | known, FULL, AVERAGED).astype(np.uint8)
+    for chunk, region in grid.iter_regions():
+        if np.all(done[region] == 1) and np.array_equal(commits.decided[region], final[region]):
+            continue  # already final (a resumed run)
+        with _quiet_zarr():
+            write_chunk_fenced(
+                store, grid.block_index(chunk), region,
+                {"decided_by": final[region], DONE: np.ones(final[region].shape, np.uint8)},
+                epoch, last=DONE, check=check_region,
+            )  # fmt: skip
+        commits.commits += 1
+    report.writes_s = commits.seconds + time.perf_counter() - t
+    report.commits = commits.commits
+    report.untrusted = int(final.sum())
+    report.disagree = int(np.count_nonzero((final == FULL) & (full != averaged)))
     report.wall_s = time.perf_counter() - t0
     return report
+
+
+def _log(msg: str) -> None:
+    print(msg, file=sys.stdout, flush=True)
 
 
 # -- status -------------------------------------------------------------------------------------
 
 
-def status_lines(g, done: np.ndarray) -> list[str]:
+def status_lines(g, grid: Grid, done: np.ndarray) -> list[str]:
     """The multi-fidelity lines of `sweep status`: progress of each pass and how often the
     full model changed the averaged verdict."""
-    averaged = np.asarray(g["success_averaged"][...])
-    decided = np.asarray(g["decided_by"][...])
-    success = np.asarray(g["success"][...])
+    averaged = _read(g, "success_averaged", grid, UNSET)
+    decided = _read(g, "decided_by", grid, UNSET)
+    success = _read(g, "success", grid, 0)
     n = averaged.size
     n_avg = int(np.count_nonzero(averaged != UNSET))
     full = decided == FULL
@@ -379,17 +449,44 @@ def status_lines(g, done: np.ndarray) -> list[str]:
         f"({100 * n_full / n:.1f} % of the grid); it changed the averaged verdict at "
         f"{changed:,} of them",
     ]
-    if n_full and not bool(np.all(done)):
+    if n_avg and not bool(np.all(done)):
         lines.append("                 (the full pass is not finished: run `sweep run` again)")
     return lines
 
 
+def saved_line(store: Path, grid: Grid) -> str:
+    """The line of an interrupted multi-fidelity run: what each pass has saved."""
+    try:
+        g = open_group(store)
+        averaged = _read(g, "success_averaged", grid, UNSET)
+        n_avg = sum(bool(np.all(averaged[r] != UNSET)) for _, r in grid.iter_regions())
+        n_full = int(np.count_nonzero(_read(g, "decided_by", grid, UNSET) == FULL))
+        done = _read(g, DONE, grid, 0)
+        n_done = sum(bool(np.all(done[r] == 1)) for _, r in grid.iter_regions())
+    except Exception:
+        n_avg = n_full = n_done = 0
+    return (
+        f"interrupted: averaged pass {n_avg} of {grid.n_chunks} chunks saved, {n_full:,} "
+        f"full-model points saved, {n_done} of {grid.n_chunks} chunks final; run the same "
+        "command to resume"
+    )
+
+
+#: `sweep run` of model.kind = "multifidelity"
+PRODUCT = Product(
+    "sweep run",
+    "multifidelity:task",
+    lambda cfg, rec: layout_for(cfg, rec.metrics),
+    later=full_pass,
+    saved=saved_line,
+)
+
 __all__ = [
     "AVERAGED",
     "FULL",
+    "PRODUCT",
     "FullPass",
     "Rule",
-    "chunks_to_average",
     "full_pass",
     "status_lines",
     "task",

@@ -16,11 +16,9 @@ from __future__ import annotations
 
 import itertools
 import math
-import time
 import uuid
 from collections.abc import Iterator
 from contextlib import ExitStack, contextmanager
-from dataclasses import dataclass
 from typing import Any
 
 import numpy as np
@@ -73,25 +71,21 @@ def evaluate_batch(
     return {k: np.asarray(v)[:n] for k, v in out.items()}
 
 
-@dataclass
-class Batch:
-    """One submitted batch: the caller's ``index`` (an array naming its points), the future."""
-
-    index: np.ndarray
-    future: Any
-    submitted: float
-
-
 class Batcher:
-    """Batcher(client, cfg, records, batch): submit points in dense batches of at most
-    ``batch`` points (one task each) and collect their metrics.
+    """Batcher(client, cfg, records, batch, label="batches"): submit points in dense batches
+    of at most ``batch`` points (one task each) and collect their metrics.
 
     ``submit(points, index)`` splits ``points`` ((n,) arrays) into batches of nearly equal
     size, at least one per worker when there are enough points; ``results()`` yields
-    (index, metrics) per finished batch in completion order; a failed batch raises.
+    (index, metrics) per finished batch in completion order, also of batches submitted
+    meanwhile. A failing batch is retried as a failing chunk is (``engine.Tasks``:
+    run.retries, run.retry_backoff); one that keeps failing ends up in ``failed`` (batch ->
+    cause; ``failed_points``: batch -> its number of points), the others go on.
     """
 
-    def __init__(self, client, cfg: Config, records: Records, batch: int):
+    def __init__(self, client, cfg: Config, records: Records, batch: int, label: str = "batches"):
+        from .engine import Tasks
+
         self.client = client
         self.cfg = cfg
         self.blob = pack(records)
@@ -99,14 +93,27 @@ class Batcher:
         self.workers = max(1, len(client.nthreads()))
         self._key = f"batch-{cfg.fingerprint()[:8]}-{uuid.uuid4().hex[:8]}"
         self._n = 0
-        from distributed import as_completed
-
-        self._pending: dict[Any, Batch] = {}
-        self._ac = as_completed()
+        self._jobs: dict[int, tuple[dict[str, np.ndarray], int, np.ndarray]] = {}
+        self.tasks = Tasks(
+            client, cfg.run, self._submit, label=label,
+            name=lambda b: f"batch {b} ({len(self._jobs[b][2])} points)",
+        )  # fmt: skip
+        self.failed_points: dict[int, int] = {}
 
     @property
     def in_flight(self) -> int:
-        return len(self._pending)
+        return self.tasks.in_flight
+
+    @property
+    def failed(self) -> dict[int, str]:
+        return self.tasks.failed
+
+    def _submit(self, job: int, attempt: int):
+        part, width, _ = self._jobs[job]
+        return self.client.submit(
+            evaluate_batch, self.cfg, part, width, self.blob, key=f"{self._key}-{job}-{attempt}",
+            pure=False,
+        )  # fmt: skip
 
     def submit(self, points: dict[str, np.ndarray], index: np.ndarray) -> int:
         """Submit the points (index: one entry per point, returned with its results);
@@ -123,49 +130,68 @@ class Batcher:
         bounds = np.linspace(0, n, n_batches + 1).round().astype(int)
         for a, b in itertools.pairwise(bounds):
             part = {k: np.asarray(v)[a:b] for k, v in points.items()}
-            width = pad_width(b - a, self.batch)
-            fut = self.client.submit(
-                evaluate_batch, self.cfg, part, width, self.blob, key=f"{self._key}-{self._n}",
-                pure=False,
-            )  # fmt: skip
+            self._jobs[self._n] = (part, pad_width(b - a, self.batch), np.asarray(index)[a:b])
+            self.tasks.add(self._n)
             self._n += 1
-            self._pending[fut.key] = Batch(np.asarray(index)[a:b], fut, time.perf_counter())
-            self._ac.add(fut)
         return n_batches
 
     def results(self) -> Iterator[tuple[np.ndarray, dict[str, np.ndarray]]]:
         """Yield (index, metrics) of each batch as it finishes, until none is in flight
-        (batches submitted meanwhile are followed too)."""
-        while self._pending:
-            fut = next(self._ac)
-            b = self._pending.pop(fut.key)
-            try:
-                out = fut.result()
-            except Exception as err:
-                for other in self._pending.values():
-                    other.future.cancel()
-                self._pending.clear()
-                raise RuntimeError(f"a batch task failed: {type(err).__name__}: {err}") from err
-            fut.release()
-            yield b.index, out
+        (batches submitted meanwhile are followed too); failed batches are not yielded."""
+        try:
+            for job, out in self.tasks.results():
+                yield self._jobs.pop(job)[2], out
+        except BaseException:
+            self.tasks.cancel()
+            raise
+        finally:
+            for job in self.tasks.failed:
+                if job in self._jobs:
+                    self.failed_points[job] = len(self._jobs.pop(job)[2])
+
+    def cancel(self) -> None:
+        self.tasks.cancel()
 
 
 @contextmanager
-def worker_client(workers: int = 2, scheduler: str | None = None, client=None) -> Iterator[Any]:
-    """worker_client(workers=2, scheduler=None, client=None) -> a Dask client with the
-    sweep's worker setup (float64, compile cache; local workers pinned to a core each), as
-    `sweep run` starts it: a LocalCluster of ``workers`` processes, or the scheduler at
-    ``scheduler``; or ``client`` itself (set up, not closed)."""
-    from .engine import _client, _setup_workers, check_scheduler
+def worker_client(
+    workers: int | None = None,
+    scheduler: str | None = None,
+    client=None,
+    cfg: Config | None = None,
+) -> Iterator[Any]:
+    """worker_client(workers=None, scheduler=None, client=None, cfg=None) -> a Dask client
+    with the sweep's worker setup (float64, compile cache; local workers pinned to a core
+    each), as `sweep run` starts it: the scheduler at ``scheduler`` (default
+    cfg's cluster.address of kind "scheduler"), the batch cluster of cfg's [cluster], or a
+    LocalCluster of ``workers`` processes (default cfg's run.workers; checked as `sweep run`
+    checks them); or ``client`` itself (set up, not closed).
 
+    Ctrl-C, SIGTERM and SIGHUP in the block close the workers quietly and raise
+    ``Interrupted`` with the line "interrupted; nothing written" (the trust tools write once
+    their points are computed; the CLI prints it after the command's name).
+    """
+    from .engine import _client, _quiet_logs, _setup_workers, check_scheduler, check_workers
+    from .interrupts import Interrupted, ignoring_signals, signal_number
+
+    if scheduler is None and cfg is not None and cfg.cluster.kind == "scheduler":
+        scheduler = cfg.cluster.address
     scheduler = check_scheduler(scheduler)
+    local = client is None and scheduler is None and (cfg is None or cfg.cluster.kind == "local")
+    if workers is None:
+        workers = cfg.run.workers if cfg is not None else 2
+    check_workers(workers, local)
     with ExitStack() as stack:
-        if client is None:
-            client = _client(scheduler, workers, stack)
-            _setup_workers(client, pin=scheduler is None)
-        else:
-            _setup_workers(client, pin=False)
-        yield client
+        try:
+            if client is None:
+                client = _client(scheduler, workers, stack, cfg)
+            _setup_workers(client, pin=local)
+            yield client
+        except KeyboardInterrupt as err:
+            with ignoring_signals():
+                _quiet_logs()
+                stack.close()
+            raise Interrupted(signal_number(err), "interrupted; nothing written") from None
 
 
 def evaluate_on_workers(
@@ -173,7 +199,13 @@ def evaluate_on_workers(
 ) -> dict[str, np.ndarray]:
     """evaluate_on_workers(client, cfg, points, batch, records=None) -> the metrics of every
     point, (n,) arrays in the order of ``points``, computed in dense batches on the
-    client's workers."""
+    client's workers (retried as chunks are).
+
+    Raises
+    ------
+    RuntimeError
+        Batches kept failing after their retries.
+    """
     records = records or Records.from_config(cfg)
     n = len(points["E0"])
     out: dict[str, np.ndarray] = {}
@@ -184,4 +216,10 @@ def evaluate_on_workers(
             if k not in out:
                 out[k] = np.empty(n, dtype=np.asarray(v).dtype)
             out[k][idx] = v
+    if b.failed:
+        causes = "; ".join(f"batch {j}: {why}" for j, why in sorted(b.failed.items())[:3])
+        raise RuntimeError(
+            f"{len(b.failed)} batches ({sum(b.failed_points.values()):,} points) failed "
+            f"{cfg.run.retries + 1} times ({causes}); nothing written"
+        )
     return out

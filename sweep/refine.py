@@ -208,7 +208,7 @@ def run_refine(
     from .pointwork import evaluate_on_workers, worker_client
     from .records import Records
     from .store import StoreLock
-    from .trust import open_sweep_store, write_annotations
+    from .trust import open_sweep_store, write_group
 
     t0 = time.perf_counter()
     store = Path(store)
@@ -261,9 +261,8 @@ def run_refine(
     fixed = {d: float(coords[d][i]) for d, i in index.items()}
     records = Records.from_config(cfg)
     batch = int(np.prod(info.chunks))
-    n_workers = workers if workers is not None else cfg.run.workers
     count = {"n": 0}
-    with StoreLock(store), worker_client(n_workers, scheduler, client) as client:
+    with StoreLock(store), worker_client(workers, scheduler, client, cfg) as client:
 
         def evaluate(ix, iy):
             pts = {d: np.full(ix.size, v) for d, v in fixed.items()}
@@ -282,27 +281,24 @@ def run_refine(
             evaluated, fx, fy, np.stack([bx, by], axis=1),
         )  # fmt: skip
         ax, ay = dict(ds[x].attrs), dict(ds[y].attrs)
-        flag = {"units": "1", "flag_values": [0, 1]}
         report.wall_s = time.perf_counter() - t0
-        write_annotations(
-            store,
-            {
-                "success": ((x, y), lab, {**flag, "flag_meanings": "false true", "long_name":
-                            f"{var} on the refined lattice (evaluated, or filled from a quadtree "
-                            "cell whose boundary has one label)"}, None),
-                "evaluated": ((x, y), evaluated.astype(np.uint8), {**flag, "flag_meanings":
-                              "filled evaluated", "long_name": "lattice point integrated (or "
-                              "taken from the store)"}, None),
-                "boundary_x": (("boundary_point",), bx, {**ax, "long_name": f"{x} of a "
-                               "boundary point (midpoint of lattice neighbours that differ)"},
-                               None),
-                "boundary_y": (("boundary_point",), by, {**ay, "long_name": f"{y} of a "
-                               "boundary point"}, None),
-            },
-            group=group,
-            coords={x: (fx, ax), y: (fy, ay)},
-            attrs=_attrs(report, fixed, var),
-        )  # fmt: skip
+        flags = {"units": "1", "flag_values": [0, 1]}
+        data = {
+            "success": ((x, y), lab, {**flags, "flag_meanings": "false true", "long_name":
+                        f"{var} on the refined lattice (evaluated, or filled from a quadtree "
+                        "cell whose boundary has one label)"}),
+            "evaluated": ((x, y), evaluated.astype(np.uint8), {**flags, "flag_meanings":
+                          "filled evaluated", "long_name": "lattice point integrated (or "
+                          "taken from the store)"}),
+            "boundary_x": (("boundary_point",), bx, {**ax, "long_name": f"{x} of a boundary "
+                           "point (midpoint of lattice neighbours that differ)"}),
+            "boundary_y": (("boundary_point",), by, {**ay, "long_name": f"{y} of a boundary "
+                           "point"}),
+        }  # fmt: skip
+        out = xr.Dataset(
+            data, coords={x: (x, fx, ax), y: (y, fy, ay)}, attrs=_attrs(report, fixed, var)
+        )
+        write_group(store, group, out)
     return report
 
 

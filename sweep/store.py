@@ -2,11 +2,18 @@
 
 Layout: one array per coordinate (float64, ``units``/``long_name``), one per metric record
 (kernels.METRICS: SPEC section 3 and any registered one) and a ``done`` uint8 mask, all with
-the grid's dimensions and the chunk shape of ``sweep.grid.Grid`` (one chunk = one task). The
-template (metadata, coordinates, consolidated metadata) is written once by ``create_store``;
-afterwards only chunk files are written, each by the one task that owns its block
-(``write_chunk``), data first and its ``done`` block last, so a crash can never mark unwritten
-data as done and the metadata never changes again.
+the grid's dimensions and the chunk shape of ``sweep.grid.Grid`` (one chunk = one task). Every
+chunk is Blosc-compressed and ends with a CRC32C checksum, so a truncated or altered chunk
+file fails to decode instead of reading as other numbers; chunk files lie flat in their
+variable's folder (``t_stop/c.0.1.2.0.0``).
+
+The template (metadata, coordinates, consolidated metadata) is written once, atomically: into
+a temporary sibling folder, fsynced, then renamed into place (or, into an existing empty store
+folder, moved in with the root ``zarr.json`` last), so a failed creation leaves no store, or one
+the next run recognizes as unfinished and starts again. Afterwards only chunk files change,
+each written by the one task that owns its block through ``sweep.fencing`` (staged, committed
+under the commit lock only if the run still owns the store, data first and ``done`` last,
+fsynced), so a crash can never mark unwritten data as done and the metadata never changes.
 
 ``StoreLock`` is an OS-level lock (``fcntl.flock``) on ``<store>/.sweep.lock``: one writer at
 a time, released by the kernel when its process ends in any way (a SIGKILL included).
@@ -20,9 +27,12 @@ import fcntl
 import json
 import os
 import shutil
+import time
+import uuid
 import warnings
+from collections.abc import Mapping
 from contextlib import contextmanager
-from dataclasses import dataclass
+from dataclasses import dataclass, field
 from pathlib import Path
 from typing import Any
 
@@ -32,9 +42,25 @@ import kernels as K
 
 from ._shared import CONVENTIONS, software_version
 from .config import Config, ConfigError, dim_attrs
+from .fencing import (
+    EPOCH_NAME,
+    STAGING_NAME,
+    fsync_dir,
+    fsync_file,
+    fsync_tree,
+    write_chunk_fenced,
+    write_epoch_file,
+)
 from .grid import Grid, check_region
 
 LOCK_NAME = ".sweep.lock"
+#: the engine's own files in a store folder (not zarr nodes; kept when a store is cleared)
+HIDDEN = (LOCK_NAME, EPOCH_NAME, STAGING_NAME)
+#: chunk files flat in their variable's folder (c.0.1.2...): committing a chunk then creates
+#: no directory (each would need its own fsync) and a store is a few folders of files
+FLAT_KEYS = {"name": "default", "separator": "."}
+#: prefix of the temporary sibling a new template is written into
+TEMP_INFIX = ".sweep-new-"
 #: the variable that marks computed points (not a metric)
 DONE = "done"
 _DONE_ATTRS = {
@@ -47,7 +73,7 @@ _DONE_ATTRS = {
 
 #: variables a multi-fidelity store holds besides the metrics: (dtype, CF attributes, fill
 #: value declared as _FillValue: 255 reads as missing, "not computed yet")
-MULTIFIDELITY_VARIABLES: dict[str, tuple[str, dict[str, Any], int]] = {
+MULTIFIDELITY_VARIABLES: dict[str, tuple[str, dict[str, Any], Any]] = {
     "success_averaged": (
         "uint8",
         {
@@ -75,16 +101,75 @@ MULTIFIDELITY_VARIABLES: dict[str, tuple[str, dict[str, Any], int]] = {
 ANNOTATIONS = ("certified", "t_reach_shift", "refine")
 
 
-def extra_variables(cfg: Config) -> dict[str, tuple[str, dict[str, Any], int]]:
-    """extra_variables(cfg) -> the variables a store of ``cfg`` holds besides the metrics and
-    ``done``: {name: (dtype, CF attributes, declared fill value)} (multi-fidelity only)."""
-    return dict(MULTIFIDELITY_VARIABLES) if cfg.model.kind == "multifidelity" else {}
+@dataclass(frozen=True, eq=False)
+class Layout:
+    """What one kind of store holds besides its coordinates: a `sweep run` of each model kind,
+    a `sweep compare`.
+
+    Parameters
+    ----------
+    metrics : tuple of kernels.Metric
+        The metric records, one data variable each (their dtype, attributes, fill).
+    extra : dict of str to (str, dict, object)
+        Further data variables: {name: (dtype, CF attributes, declared fill value or None)}.
+    attrs : dict
+        Global attributes added to (or replacing) those of ``global_attrs``.
+    later : str, optional
+        The extra variable a later pass completes (the multi-fidelity full pass's
+        ``decided_by``): a chunk whose first pass is committed while ``later`` is missing or
+        holds its fill value is *staged*, not damaged (``sweep.integrity``).
+    program : str
+        The command that creates such stores (the ``history`` attribute).
+    """
+
+    metrics: tuple[K.Metric, ...]
+    extra: Mapping[str, tuple[str, dict[str, Any], Any]] = field(default_factory=dict)
+    attrs: Mapping[str, Any] = field(default_factory=dict)
+    later: str | None = None
+    program: str = "sweep run"
+
+    @property
+    def names(self) -> tuple[str, ...]:
+        """The data variables in store order, ``done`` excluded."""
+        return (*(m.name for m in self.metrics), *self.extra)
+
+    def specs(self) -> dict[str, tuple[str, dict[str, Any], Any]]:
+        """{name: (dtype, CF attributes, declared fill or None)} of every data variable, in
+        store order, ``done`` last."""
+        out = {m.name: (m.dtype, dict(m.attrs), m.fill_value if m.declare_fill else None)
+               for m in self.metrics}  # fmt: skip
+        out.update({k: (dt, dict(at), fill) for k, (dt, at, fill) in self.extra.items()})
+        out[DONE] = ("uint8", dict(_DONE_ATTRS), None)
+        return out
+
+    @property
+    def bytes_per_point(self) -> int:
+        """Uncompressed bytes one grid point takes in the store (every variable)."""
+        return sum(np.dtype(dt).itemsize for dt, _, _ in self.specs().values())
 
 
-def store_variables(cfg: Config, metrics: tuple[str, ...]) -> tuple[str, ...]:
-    """store_variables(cfg, metrics) -> the names of every data variable a run of ``cfg``
-    writes: the metrics, the extra variables, ``done``."""
-    return (*metrics, *extra_variables(cfg), DONE)
+def layout_for(cfg: Config, metrics: tuple[K.Metric, ...] | None = None) -> Layout:
+    """layout_for(cfg, metrics=None) -> the Layout of a `sweep run` of ``cfg``: the metric
+    records (default kernels.METRICS), and for model.kind = "multifidelity" the variables of
+    MULTIFIDELITY_VARIABLES with ``decided_by`` completed by the full pass."""
+    metrics = tuple(K.METRICS.values()) if metrics is None else metrics
+    if cfg.model.kind != "multifidelity":
+        return Layout(metrics)
+    attrs = {
+        "model_form": f"multifidelity: averaged ({cfg.model.form}) where trusted, full (6)-(7) "
+        "elsewhere",
+        "dt": cfg.integrator.dt,
+        "averaged_dt": cfg.integrator.averaged_dt,
+    }
+    return Layout(metrics, dict(MULTIFIDELITY_VARIABLES), attrs, later="decided_by")
+
+
+def verified_variables(attrs: Mapping[str, Any], members=()) -> tuple[tuple[str, ...], str | None]:
+    """verified_variables(attrs) -> (the data variables a store's chunks must hold, ``done``
+    excluded; the variable a later pass completes, or None), from its global attributes."""
+    names = [v for v in attrs.get("metrics", members) if v != DONE]
+    names += [v for v in attrs.get("extra_variables", []) if v not in names]
+    return tuple(names), attrs.get("later_variable")
 
 
 def variables(metrics: tuple[K.Metric, ...] | None = None) -> dict[str, tuple[str, dict]]:
@@ -106,19 +191,21 @@ def variables(metrics: tuple[K.Metric, ...] | None = None) -> dict[str, tuple[st
     return out
 
 
-def _compressor():
-    from zarr.codecs import BloscCodec
+def _compressors() -> tuple:
+    """Blosc zstd, then a CRC32C of the compressed bytes (checked on every read)."""
+    from zarr.codecs import BloscCodec, Crc32cCodec
 
-    return BloscCodec(cname="zstd", clevel=3, shuffle="shuffle")
+    return (BloscCodec(cname="zstd", clevel=3, shuffle="shuffle"), Crc32cCodec())
 
 
 @contextmanager
 def _quiet_zarr():
     """zarr warns that consolidated metadata is not in the v3 spec (xarray reads it fine) and,
-    when it lists the group, that the lock file is not a zarr node (it is not meant to be)."""
+    when it lists the group, that the engine's files are not zarr nodes (they are not meant
+    to be)."""
     with warnings.catch_warnings():
         warnings.filterwarnings("ignore", message="Consolidated metadata is currently not part")
-        warnings.filterwarnings("ignore", message=f"Object at {LOCK_NAME} is not recognized")
+        warnings.filterwarnings("ignore", message=r"Object at \.sweep[.\w-]* is not recognized")
         yield
 
 
@@ -126,25 +213,26 @@ def _quiet_zarr():
 
 
 def global_attrs(
-    cfg: Config, name: str = "", metrics: tuple[K.Metric, ...] | None = None
+    cfg: Config,
+    name: str = "",
+    metrics: tuple[K.Metric, ...] | None = None,
+    command: str = "",
+    program: str = "sweep run",
 ) -> dict[str, Any]:
-    """global_attrs(cfg, name="", metrics=None) -> the store's global attributes: those of
-    SPEC section 6, CF title/source/history/Conventions, and ``metrics`` (the metric
-    variables in record order). ``name`` (the config file's) goes into the history."""
+    """global_attrs(cfg, name="", metrics=None, command="") -> the store's global attributes:
+    those of SPEC section 6, CF title/source/history/Conventions, and ``metrics`` (the metric
+    variables in record order). ``name`` (the config file's) goes into the history;
+    ``command`` (the `sweep run` command that resumes the store, without -o) into
+    ``run_command``."""
     metrics = tuple(K.METRICS.values()) if metrics is None else metrics
     model = cfg.model.kind
     form = "full (6)-(7)" if model == "full" else f"averaged ({cfg.model.form})"
-    steps: dict[str, Any] = {"dt": cfg.model_dt}  # the step the model actually takes (s)
-    if model == "multifidelity":
-        form = f"multifidelity: averaged ({cfg.model.form}) where trusted, full (6)-(7) elsewhere"
-        steps = {"dt": cfg.integrator.dt, "averaged_dt": cfg.integrator.averaged_dt}
     now = _dt.datetime.now(_dt.UTC).replace(microsecond=0).isoformat()
     version = software_version()
-    extra = list(extra_variables(cfg))
     return {
         "title": f"Basin map of magnetic energy localization ({cfg.control.law}, {model} model)",
         "source": f"magpend-sweep {version}: JAX fixed-step RK4 with streamed metrics",
-        "history": f"{now} created by `sweep run {name}`".replace("  ", " "),
+        "history": f"{now} created by `{program} {name}`".replace("  ", " "),
         "Conventions": CONVENTIONS,
         "config": cfg.to_toml(),
         "config_sha256": cfg.fingerprint(),
@@ -155,49 +243,166 @@ def global_attrs(
         "control_law": cfg.control.law,
         "target": cfg.control.target,
         "integrator": "RK4",
-        **steps,
+        "dt": cfg.model_dt,  # the step the model actually takes (s)
         "t_end": cfg.integrator.t_end,
         "precision": cfg.integrator.precision,
         "early_exit": int(cfg.integrator.early_exit),
         "dims": list(cfg.grid_coords()),
         "metrics": [m.name for m in metrics],
-        **({"extra_variables": extra} if extra else {}),
+        **({"run_command": command} if command else {}),
     }
 
 
-def template(cfg: Config, grid: Grid, name: str = "", metrics: tuple[K.Metric, ...] | None = None):
-    """template(cfg, grid, name="", metrics=None) -> lazy xarray.Dataset of the store.
+def template(
+    cfg: Config,
+    grid: Grid,
+    name: str = "",
+    metrics: tuple[K.Metric, ...] | None = None,
+    command: str = "",
+    layout: Layout | None = None,
+):
+    """template(cfg, grid, name="", metrics=None, command="", layout=None) -> lazy
+    xarray.Dataset of the store.
 
     Coordinates with their CF attributes (``config.dim_attrs``), one variable per metric
-    record (default kernels.METRICS) and ``done``, all filled lazily (nothing computed).
+    record (default kernels.METRICS), the layout's extra variables (``layout``: default
+    ``layout_for(cfg, metrics)``) and ``done``, all filled lazily (nothing computed).
 
     Raises
     ------
     ConfigError
-        A metric is named like a grid dimension or ``done``.
+        A variable is named like a grid dimension or ``done``.
     """
     import dask.array as da
     import xarray as xr
 
-    metrics = tuple(K.METRICS.values()) if metrics is None else metrics
+    layout = layout or layout_for(cfg, metrics)
     attrs = dim_attrs()
-    clash = [m.name for m in metrics if m.name in grid.coords or m.name == DONE]
+    clash = [v for v in layout.names if v in grid.coords or v == DONE]
     if clash:
-        raise ConfigError(f"metric names {clash} are taken by grid dimensions or {DONE!r}")
+        raise ConfigError(f"variable names {clash} are taken by grid dimensions or {DONE!r}")
     coords = {
         d: (d, v, {"units": attrs[d][0], "long_name": attrs[d][1]}) for d, v in grid.coords.items()
     }
     # what a not-computed chunk reads as: the declared fill value, else 0
-    fills = {m.name: m.fill_value if m.declare_fill else 0 for m in metrics} | {DONE: 0}
-    specs = {v: (dt, at) for v, (dt, at) in variables(metrics).items() if v != DONE}
-    for v, (dt, at, fill) in extra_variables(cfg).items():
-        specs[v], fills[v] = (dt, at), fill
-    specs[DONE] = variables(())[DONE]
     data = {
-        v: (grid.dims, da.full(grid.shape, fills[v], dtype=dt, chunks=grid.chunks), dict(at))
-        for v, (dt, at) in specs.items()
+        v: (
+            grid.dims,
+            da.full(grid.shape, 0 if fill is None else fill, dtype=dt, chunks=grid.chunks),
+            at,
+        )
+        for v, (dt, at, fill) in layout.specs().items()
     }
-    return xr.Dataset(data, coords=coords, attrs=global_attrs(cfg, name, metrics))
+    g_attrs = global_attrs(cfg, name, layout.metrics, command, layout.program)
+    g_attrs.update(layout.attrs)
+    if layout.extra:
+        g_attrs["extra_variables"] = list(layout.extra)
+    if layout.later:
+        g_attrs["later_variable"] = layout.later
+    return xr.Dataset(data, coords=coords, attrs=g_attrs)
+
+
+def write_template(
+    folder: str | Path,
+    cfg: Config,
+    grid: Grid,
+    name: str = "",
+    metrics: tuple[K.Metric, ...] | None = None,
+    command: str = "",
+    layout: Layout | None = None,
+) -> None:
+    """write_template(folder, cfg, grid, name="", metrics=None, command="", layout=None) ->
+    None: the template (metadata and coordinates, no chunk of data) into ``folder``.
+
+    A variable with a declared fill value (a metric record's ``declare_fill``, an extra
+    variable's fill) gets it as _FillValue and as the zarr fill value (xarray then reads it,
+    and every chunk not written yet, as missing); the other integer variables declare none (0
+    is a value there: false, ok, not computed; ``done`` tells which points are computed).
+    """
+    layout = layout or layout_for(cfg, metrics)
+    ds = template(cfg, grid, name, command=command, layout=layout)
+    encoding = encodings(layout.specs(), grid.chunks)
+    with _quiet_zarr():
+        ds.to_zarr(
+            str(folder), mode="a", compute=False, encoding=encoding, zarr_format=3,
+            consolidated=True,
+        )  # fmt: skip
+
+
+def encodings(specs: Mapping[str, tuple[str, dict, Any]], chunks: tuple[int, ...]) -> dict:
+    """encodings(specs, chunks) -> the xarray zarr encoding of data variables {name: (dtype,
+    attributes, declared fill or None)}: the grid's chunks, Blosc and CRC32C, flat chunk
+    keys, the declared fill as _FillValue and zarr fill value."""
+    out: dict[str, dict[str, Any]] = {}
+    for v, (_, _, fill) in specs.items():
+        enc: dict[str, Any] = {
+            "chunks": tuple(chunks),
+            "compressors": _compressors(),
+            "chunk_key_encoding": FLAT_KEYS,
+            "_FillValue": fill,
+        }
+        if fill is not None:  # a chunk not written yet reads as missing too
+            enc["fill_value"] = fill
+        out[v] = enc
+    return out
+
+
+def add_variables(path: str | Path, grid: Grid, specs: Mapping[str, tuple[str, dict, Any]]) -> None:
+    """add_variables(path, grid, specs) -> None: create (or replace, as a whole) data
+    variables of the grid's dimensions and chunks in an existing store: their metadata only
+    (Blosc and CRC32C, flat chunk keys, declared fills, as ``write_template``), and the root's
+    consolidated metadata, fsynced. Call it holding the commit lock with a new epoch, then
+    commit their chunks with ``fencing.write_chunk_fenced``; a chunk not committed reads as
+    its fill value."""
+    import dask.array as da
+    import xarray as xr
+    import zarr
+
+    path = Path(path)
+    with _quiet_zarr():
+        root = zarr.open_group(str(path), mode="r+", zarr_format=3)
+        attrs = dict(root.attrs)
+        for name in specs:
+            if name in root:
+                del root[name]
+        data = {
+            v: (grid.dims, da.full(grid.shape, 0 if fill is None else fill, dtype=dt,
+                                   chunks=grid.chunks), dict(at))
+            for v, (dt, at, fill) in specs.items()
+        }  # fmt: skip
+        xr.Dataset(data, attrs=attrs).to_zarr(
+            str(path), mode="a", compute=False, encoding=encodings(specs, grid.chunks),
+            zarr_format=3, consolidated=True,
+        )  # fmt: skip
+    for v in specs:
+        fsync_tree(path / v)
+    fsync_file(path / "zarr.json")
+    fsync_dir(path)
+
+
+def temp_sibling(path: str | Path) -> Path:
+    """temp_sibling(path) -> a new empty folder next to ``path`` (same file system) for a
+    template in the making."""
+    path = Path(path)
+    tmp = path.parent / f".{path.name}{TEMP_INFIX}{uuid.uuid4().hex[:12]}"
+    tmp.mkdir()
+    return tmp
+
+
+def install_template(tmp: str | Path, store: str | Path) -> None:
+    """install_template(tmp, store) -> None: move a finished template from ``tmp`` into the
+    existing store folder ``store``: every entry but the root ``zarr.json`` first, then the
+    root ``zarr.json`` (what makes the folder a sweep store), all fsynced; ``tmp`` is
+    removed."""
+    tmp, store = Path(tmp), Path(store)
+    fsync_tree(tmp)
+    for entry in sorted(tmp.iterdir()):
+        if entry.name not in ("zarr.json", *HIDDEN):
+            os.replace(entry, store / entry.name)
+    fsync_dir(store)
+    os.replace(tmp / "zarr.json", store / "zarr.json")
+    fsync_dir(store)
+    shutil.rmtree(tmp, ignore_errors=True)
 
 
 def create_store(
@@ -206,48 +411,119 @@ def create_store(
     grid: Grid,
     name: str = "",
     metrics: tuple[K.Metric, ...] | None = None,
+    epoch: str | None = None,
+    command: str = "",
+    layout: Layout | None = None,
 ) -> None:
-    """create_store(path, cfg, grid, name="", metrics=None) -> None: write the template.
+    """create_store(path, cfg, grid, name="", metrics=None) -> None: write the template
+    atomically.
 
-    The directory may exist holding only the lock file (see ``clear_store``). A metric record
-    with ``declare_fill`` gets its fill value as _FillValue and as the zarr fill value (xarray
-    then reads it, and every chunk not written yet, as missing); the other integer variables
-    declare none (0 is a value there: false, ok, not computed; ``done`` tells which points
-    are computed).
+    ``path`` is an existing folder, empty or holding only the engine's lock files (see
+    ``clear_store``); the template is built in a temporary sibling (``write_template``) and
+    moved in, root metadata last. ``epoch``: the token a new commit-lock file starts with (a
+    random one if None).
     """
-    metrics = tuple(K.METRICS.values()) if metrics is None else metrics
-    ds = template(cfg, grid, name, metrics)
-    fill = {m.name: m.fill_value if m.declare_fill else None for m in metrics} | {DONE: None}
-    fill |= {v: f for v, (_, _, f) in extra_variables(cfg).items()}
-    encoding: dict[str, dict[str, Any]] = {}
-    for v in ds.data_vars:
-        enc: dict[str, Any] = {"chunks": grid.chunks, "compressors": (_compressor(),)}
-        enc["_FillValue"] = fill[v]
-        if fill[v] is not None:  # a chunk not written yet reads as missing too
-            enc["fill_value"] = fill[v]
-        encoding[v] = enc
-    with _quiet_zarr():
-        ds.to_zarr(
-            str(path), mode="a", compute=False, encoding=encoding, zarr_format=3, consolidated=True
-        )
+    path = Path(path)
+    tmp = temp_sibling(path)
+    try:
+        write_template(tmp, cfg, grid, name, metrics, command, layout)
+        if not (path / EPOCH_NAME).exists():
+            write_epoch_file(path, epoch or uuid.uuid4().hex)
+        install_template(tmp, path)
+    except BaseException:
+        shutil.rmtree(tmp, ignore_errors=True)
+        raise
+
+
+def create_new_store(
+    path: str | Path,
+    cfg: Config,
+    grid: Grid,
+    name: str,
+    epoch: str,
+    metrics: tuple[K.Metric, ...] | None = None,
+    command: str = "",
+    layout: Layout | None = None,
+) -> StoreLock:
+    """create_new_store(path, cfg, grid, name, epoch, metrics=None) -> the store's lock, held:
+    create the store at an absent ``path`` atomically.
+
+    The whole store (template, lock file, commit-lock file holding ``epoch``) is written into
+    a temporary sibling, fsynced and renamed to ``path``: ``path`` holds a complete store or
+    nothing.
+
+    Raises
+    ------
+    FileExistsError
+        ``path`` appeared meanwhile (nothing is left behind).
+    """
+    path = Path(path)
+    tmp = temp_sibling(path)
+    lock = StoreLock(tmp)
+    try:
+        lock.acquire()  # first: a folder whose lock is held is never taken for a stale one
+        write_epoch_file(tmp, epoch)
+        write_template(tmp, cfg, grid, name, metrics, command, layout)
+        fsync_tree(tmp)
+        try:
+            os.rename(tmp, path)
+        except OSError as err:
+            if err.errno in (errno.EEXIST, errno.ENOTEMPTY, errno.EISDIR, errno.ENOTDIR):
+                raise FileExistsError(
+                    errno.EEXIST, "the store appeared meanwhile", str(path)
+                ) from None
+            raise
+        fsync_dir(path.parent)
+    except BaseException:
+        lock.release()
+        shutil.rmtree(tmp, ignore_errors=True)
+        raise
+    lock.path = path / LOCK_NAME
+    return lock
+
+
+def remove_stale_temps(path: str | Path, min_age_s: float = 60.0) -> int:
+    """remove_stale_temps(path) -> how many temporary siblings of ``path`` were removed: those
+    left by creations that died (their lock is free and they are older than ``min_age_s``)."""
+    path = Path(path)
+    if not path.parent.is_dir():
+        return 0
+    n = 0
+    now = time.time()
+    for tmp in path.parent.glob(f".{path.name}{TEMP_INFIX}*"):
+        try:
+            if now - tmp.stat().st_mtime < min_age_s:
+                continue
+            if (tmp / LOCK_NAME).exists():
+                StoreLock(tmp).acquire().release()
+        except (OSError, StoreBusy):
+            continue
+        shutil.rmtree(tmp, ignore_errors=True)
+        n += 1
+    return n
 
 
 def clear_store(path: str | Path) -> None:
-    """clear_store(path) -> None: remove everything in the store directory except the lock
-    file (which a running ``StoreLock`` holds: deleting it would let a second writer in)."""
+    """clear_store(path) -> None: remove everything in the store folder except the lock files
+    (a running ``StoreLock`` and the commit lock hold them: deleting them would let a second
+    writer in). The root ``zarr.json`` goes first, so a folder cleared half-way is no store
+    any more (``inspect_store``: incomplete)."""
     path = Path(path)
+    (path / "zarr.json").unlink(missing_ok=True)
     for entry in path.iterdir():
-        if entry.name == LOCK_NAME:
+        if entry.name in (LOCK_NAME, EPOCH_NAME):
             continue
         if entry.is_dir() and not entry.is_symlink():
             shutil.rmtree(entry)
         else:
             entry.unlink()
+    fsync_dir(path)
 
 
 def remove_partials(path: str | Path) -> int:
     """remove_partials(path) -> the number of ``*.partial`` temporary files deleted (zarr's
-    atomic writes leave them when killed)."""
+    own atomic writes leave them when killed; stores of earlier versions, written without
+    staging, can have them anywhere)."""
     n = 0
     for p in Path(path).rglob("*.partial"):
         p.unlink(missing_ok=True)
@@ -265,7 +541,10 @@ class StoreInfo:
     Parameters
     ----------
     path : Path
-    kind : {"absent", "empty", "sweep", "foreign"}
+    kind : {"absent", "empty", "incomplete", "sweep", "foreign"}
+        ``incomplete``: a folder with the engine's lock files and no root ``zarr.json``, a
+        creation or a clearing that did not finish (the next run starts it again, no
+        --overwrite needed).
     attrs : dict
         The root attributes (of a sweep store: config, config_sha256, ...).
     shape, chunks, dims : tuple
@@ -291,10 +570,12 @@ def inspect_store(path: str | Path) -> StoreInfo:
         return StoreInfo(path, "absent", {})
     if not path.is_dir():
         return StoreInfo(path, "foreign", {})
-    names = {p.name for p in path.iterdir()} - {LOCK_NAME}
-    if not names:
+    entries = {p.name for p in path.iterdir()}
+    if not entries - set(HIDDEN):
         return StoreInfo(path, "empty", {})
     meta_file = path / "zarr.json"
+    if not meta_file.exists() and entries & {LOCK_NAME, EPOCH_NAME}:
+        return StoreInfo(path, "incomplete", {})
     try:
         meta = json.loads(meta_file.read_text())
     except (OSError, ValueError):
@@ -384,26 +665,36 @@ def write_chunk(
     grid: Grid,
     chunk: int,
     metrics: dict[str, np.ndarray],
+    epoch: str,
     records: tuple[K.Metric, ...] | None = None,
-    group=None,
+    *,
+    extra: Mapping[str, np.ndarray] | None = None,
+    done: bool = True,
 ) -> None:
-    """write_chunk(path, grid, chunk, metrics, records=None) -> None: the chunk's block of
-    every metric variable, then its ``done`` block (1).
+    """write_chunk(path, grid, chunk, metrics, epoch, records=None, *, extra=None, done=True)
+    -> None: the chunk's block of every metric variable and of the ``extra`` variables, then
+    its ``done`` block (1), fenced by ``epoch``.
 
-    Checks first that the block is exactly one zarr chunk of every array (a misaligned write
-    could race another task on a shared chunk file). ``records``: the metric records (a
-    sweep task's; default kernels.METRICS).
+    Staged and committed through ``sweep.fencing``: nothing is visible unless ``epoch`` still
+    owns the store (StoreFenced otherwise), and then every file is whole and on disk before
+    ``done`` says so. Checks first that the block is exactly one zarr chunk of every array (a
+    misaligned write could race another task on a shared chunk file). ``records``: the metric
+    records (a sweep task's; default kernels.METRICS). ``extra``: blocks of further variables
+    (the chunk's shape); ``done=False`` commits without ``done``, the last of ``extra``
+    renamed last (a first pass whose chunk a later pass completes).
     """
     records = tuple(K.METRICS.values()) if records is None else records
-    region = grid.region(chunk)
-    g = group if group is not None else open_group(path, mode="r+")
-    arrays = {name: g[name] for name in (*(m.name for m in records), DONE)}
-    for name, arr in arrays.items():
-        check_region(region, tuple(arr.chunks), tuple(arr.shape), name)
-    values = encode_metrics(metrics, grid.chunk_shape(chunk), records)
-    for m in records:
-        arrays[m.name][region] = values[m.name]
-    arrays[DONE][region] = np.ones(grid.chunk_shape(chunk), np.uint8)
+    shape = grid.chunk_shape(chunk)
+    values = encode_metrics(metrics, shape, records)
+    values.update({k: np.asarray(v).reshape(shape) for k, v in (extra or {}).items()})
+    if done:
+        values[DONE] = np.ones(shape, np.uint8)
+    last = DONE if done else list(values)[-1]
+    with _quiet_zarr():
+        write_chunk_fenced(
+            path, grid.block_index(chunk), grid.region(chunk), values, epoch, last=last,
+            check=check_region,
+        )  # fmt: skip
 
 
 # -- the lock ---------------------------------------------------------------------------------
@@ -418,15 +709,27 @@ class StoreLock:
 
     ``acquire()`` raises StoreBusy when another process holds it. The lock belongs to the
     open file description, so the kernel drops it when the process dies (no stale lock).
-    The file is never written (its content and mtime stay as they are), only locked.
+    The file is never written (its content and mtime stay as they are), only locked. In a
+    store that cannot be written (``read_only`` afterwards) the lock is taken on a read-only
+    descriptor, or not at all when the file does not exist: nothing can be written there.
     """
 
     def __init__(self, path: str | Path):
         self.path = Path(path) / LOCK_NAME
         self._fd: int | None = None
+        self.read_only = False
 
     def acquire(self) -> StoreLock:
-        fd = os.open(self.path, os.O_RDWR | os.O_CREAT | os.O_CLOEXEC, 0o644)
+        try:
+            fd = os.open(self.path, os.O_RDWR | os.O_CREAT | os.O_CLOEXEC, 0o644)
+        except OSError as err:
+            if err.errno not in (errno.EACCES, errno.EROFS, errno.EPERM):
+                raise
+            self.read_only = True
+            try:
+                fd = os.open(self.path, os.O_RDONLY | os.O_CLOEXEC)
+            except FileNotFoundError:
+                return self
         try:
             fcntl.flock(fd, fcntl.LOCK_EX | fcntl.LOCK_NB)
         except OSError as err:

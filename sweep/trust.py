@@ -1,17 +1,26 @@
-"""What the trust tools share: a store's own config, annotation variables written into a
-finished store, and the summaries by region (boundary / interior cells, per coordinate value).
+"""What the trust tools share: a store's own config, annotations written into a finished
+store, and the summaries by region (boundary / interior cells, per coordinate value).
 
 ``sweep certify`` and ``sweep refine`` add *annotations* to a store (``store.ANNOTATIONS``:
 variables and groups that are no part of a run's layout, so a later `sweep run` still resumes
-the store); they are written under the store's lock, with the consolidated metadata updated so
-that ``xarray.open_zarr`` sees them.
+the store). They are written holding the store's lock, under an epoch of their own
+(``sweep.fencing``: taking it fences every task of an earlier run), through the same staged,
+checksummed commits as a sweep's chunks: ``write_annotations`` creates root variables with
+the store's dimensions and chunks and commits them chunk by chunk (verified by `sweep status
+--verify` and by every resume, a damaged one deleted by the repair: it then reads as not
+annotated); ``write_group`` stages a whole subgroup and renames it into place.
 """
 
 from __future__ import annotations
 
+import json
+import os
+import shutil
 import tomllib
+import uuid
 from collections.abc import Mapping, Sequence
 from pathlib import Path
+from typing import Any
 
 import numpy as np
 
@@ -41,50 +50,131 @@ def open_sweep_store(store: str | Path):
     return info, cfg, open_group(store)
 
 
-def write_annotations(
-    store: str | Path,
-    arrays: Mapping[str, tuple[Sequence[str], np.ndarray, dict, object]],
-    chunks: Sequence[int] | None = None,
-    group: str | None = None,
-    coords: Mapping[str, tuple[np.ndarray, dict]] | None = None,
-    attrs: Mapping[str, object] | None = None,
-) -> None:
-    """write_annotations(store, arrays, chunks=None, group=None, coords=None, attrs=None).
+def annotation_epoch(store: str | Path) -> str:
+    """annotation_epoch(store) -> a new epoch of the store, taken under its commit lock (the
+    caller holds the store's lock); staging left by dead tasks is cleared.
 
-    Writes (or replaces) variables in the store's root, or replaces its subgroup ``group``
-    with them, and updates the consolidated metadata. ``arrays``: {name: (dims, values, CF
-    attributes, fill value or None)} (a fill value is declared as _FillValue: xarray reads it
-    as missing); ``chunks``: the zarr chunks of arrays with the store's dimensions (root
-    only); ``coords``: {dim: (values, attributes)} of a subgroup's own coordinates; ``attrs``:
-    the subgroup's attributes. The root's own attributes are kept as they are.
+    Raises
+    ------
+    RuntimeError
+        The store is read-only.
     """
-    import xarray as xr
+    from .fencing import clear_staging, commit_lock, new_epoch
+
+    with commit_lock(store) as fd:
+        if fd is None or not os.access(store, os.W_OK):
+            raise RuntimeError(f"store {str(store)!r} is read-only; nothing written")
+        epoch = new_epoch(fd)
+        clear_staging(store)
+    return epoch
+
+
+def _all_fill(values: np.ndarray, fill) -> bool:
+    if fill is None:
+        return False
+    if isinstance(fill, float) and np.isnan(fill):
+        return bool(np.all(np.isnan(values)))
+    return bool(np.all(values == fill))
+
+
+def write_annotations(
+    store: str | Path, grid, arrays: Mapping[str, tuple[np.ndarray, dict, Any]]
+) -> None:
+    """write_annotations(store, grid, arrays) -> None: (re)create root annotation variables
+    with the store's dimensions and chunks and commit their values.
+
+    ``arrays``: {name: (values of the grid's shape, CF attributes, declared fill value)}; the
+    fill value (_FillValue: xarray reads it as missing) marks points not annotated, and a
+    chunk that holds only fill values is not written at all. Call it holding the store's
+    lock: the metadata are created under a new epoch, then every chunk is staged and
+    committed under it (fenced, checksummed, the last variable renamed last).
+    """
+    from .fencing import commit_lock, write_chunk_fenced
+    from .grid import check_region
+    from .store import _quiet_zarr, add_variables
+
+    store = Path(store)
+    specs = {n: (str(np.asarray(v).dtype), dict(at), fill) for n, (v, at, fill) in arrays.items()}
+    epoch = annotation_epoch(store)
+    with commit_lock(store):
+        add_variables(store, grid, specs)
+    last = list(arrays)[-1]
+    for chunk, region in grid.iter_regions():
+        values = {n: np.ascontiguousarray(np.asarray(v)[region]) for n, (v, _, _) in arrays.items()}
+        if all(_all_fill(values[n], arrays[n][2]) for n in values):
+            continue  # nothing annotated here: the chunk reads as its fill value
+        with _quiet_zarr():
+            write_chunk_fenced(
+                store, grid.block_index(chunk), region, values, epoch, last=last,
+                check=check_region,
+            )  # fmt: skip
+
+
+#: the metadata of an empty zarr v3 group
+_GROUP_META = json.dumps({"zarr_format": 3, "node_type": "group", "attributes": {}})
+
+
+def write_group(store: str | Path, group: str, ds) -> None:
+    """write_group(store, group, ds) -> None: the dataset ``ds`` as the store's subgroup
+    ``group`` (a path such as "refine/E0-P0"), replacing an earlier one as a whole.
+
+    Staged in the store's staging folder (Blosc and CRC32C, flat chunk keys), fsynced, then,
+    under the commit lock and only while this call's epoch owns the store, renamed into place
+    and the root's consolidated metadata updated (so ``xarray.open_zarr(store, group=...)``
+    finds it). Call it holding the store's lock.
+    """
     import zarr
 
-    from .store import _quiet_zarr
+    from ._shared import atomic_write
+    from .fencing import (
+        STAGING_NAME,
+        StoreFenced,
+        commit_lock,
+        fsync_dir,
+        fsync_file,
+        fsync_tree,
+        read_epoch,
+    )
+    from .store import FLAT_KEYS, _compressors, _quiet_zarr
 
-    data = {name: (tuple(d), np.asarray(v), dict(at)) for name, (d, v, at, _) in arrays.items()}
-    ds = xr.Dataset(data, coords={d: (d, v, dict(at)) for d, (v, at) in (coords or {}).items()})
-    with _quiet_zarr():
-        if group is None:  # xarray rewrites the root's attributes with the dataset's: keep them
-            root = zarr.open_group(str(store), mode="r+", zarr_format=3)
-            ds.attrs = dict(root.attrs)
-            for name in arrays:  # an earlier annotation of the name is replaced as a whole
-                if name in root:
-                    del root[name]
-        else:
-            ds.attrs = dict(attrs or {})
-        encoding = {}
-        for name, (d, _v, _, fill) in arrays.items():
-            enc: dict = {"_FillValue": fill}
-            if chunks is not None and group is None and len(d) == len(chunks):
-                enc["chunks"] = tuple(chunks)
-            encoding[name] = enc
-        ds.to_zarr(
-            str(store), group=group, mode="a" if group is None else "w", encoding=encoding,
-            zarr_format=3, consolidated=False,
-        )  # fmt: skip
-        zarr.consolidate_metadata(str(store), zarr_format=3)
+    store = Path(store)
+    epoch = annotation_epoch(store)
+    folder = store / STAGING_NAME / uuid.uuid4().hex
+    try:
+        folder.parent.mkdir(exist_ok=True)
+        encoding = {
+            v: {"compressors": _compressors(), "chunk_key_encoding": FLAT_KEYS}
+            for v in ds.variables
+        }
+        with _quiet_zarr():
+            ds.to_zarr(str(folder), mode="w", encoding=encoding, zarr_format=3,
+                       consolidated=False)  # fmt: skip
+        fsync_tree(folder)
+        with commit_lock(store, create=False) as fd:
+            if read_epoch(fd) != epoch:
+                raise StoreFenced(f"store {str(store)!r} now belongs to another run")
+            parts = group.split("/")
+            for k in range(1, len(parts)):  # the intermediate groups
+                parent = store.joinpath(*parts[:k])
+                if not (parent / "zarr.json").is_file():
+                    parent.mkdir(parents=True, exist_ok=True)
+                    atomic_write(parent / "zarr.json", lambda t: t.write_text(_GROUP_META))
+                    fsync_file(parent / "zarr.json")
+                    fsync_dir(parent)
+                    fsync_dir(parent.parent)
+            target = store.joinpath(*parts)
+            old = folder.with_name(folder.name + "-old")
+            if target.exists():
+                os.replace(target, old)
+            os.replace(folder, target)
+            fsync_dir(target.parent)
+            shutil.rmtree(old, ignore_errors=True)
+            with _quiet_zarr():
+                zarr.consolidate_metadata(str(store), zarr_format=3)
+            fsync_file(store / "zarr.json")
+            fsync_dir(store)
+    finally:
+        shutil.rmtree(folder, ignore_errors=True)
 
 
 def boundary_of(labels: np.ndarray, dims: Sequence[str], coords: Mapping[str, np.ndarray]):

@@ -1,8 +1,10 @@
-"""`sweep compare CONFIG [-o STORE] [--workers N] [--scheduler ADDRESS] [--overwrite] [-q]`."""
+"""`sweep compare CONFIG [-o STORE] [--workers N] [--scheduler ADDRESS] [--overwrite] [-q]
+[--yes]`."""
 
 from __future__ import annotations
 
 import argparse
+import shlex
 from pathlib import Path
 
 from . import Command, register_command
@@ -17,31 +19,34 @@ def arguments(p: argparse.ArgumentParser) -> None:
     p.add_argument("--scheduler", help="address of a running dask scheduler (tcp://host:port)")
     p.add_argument("--overwrite", action="store_true", help="replace a store of another config")
     p.add_argument("-q", "--quiet", action="store_true", help="no progress bar (batch logs)")
+    p.add_argument(
+        "--yes", action="store_true", help="run a comparison beyond limits.confirm_* anyway"
+    )
 
 
 def handle(args: argparse.Namespace) -> int:
     from ..compare import default_store, run_compare, summary
     from ..config import load_config
+    from ..engine import report_run
 
     cfg = load_config(args.config, args.overrides)
-    workers = args.workers if args.workers is not None else cfg.run.workers
     store = Path(args.store) if args.store else default_store(args.config)
+    # recorded in the store: `sweep status` of a partial store prints it (with -o)
+    command = shlex.join(
+        ["sweep", "compare", str(args.config), *(x for o in args.overrides for x in ("--set", o))]
+    )
     report = run_compare(
         cfg,
         store,
-        workers=workers,
+        workers=args.workers,
         scheduler=args.scheduler,
         overwrite=args.overwrite,
         quiet=args.quiet,
         name=Path(args.config).name,
+        yes=args.yes,
+        command=command,
     )
-    if report.computed:
-        print(
-            f"sweep compare: computed {report.chunks_computed} chunks "
-            f"({report.points_computed:,} points, both models) in {report.wall_s:.1f} s"
-        )
-    else:
-        print(f"sweep compare: {store} is complete; nothing to compute")
+    report_run(store, report)
     print(summary(store), end="")
     return 0
 

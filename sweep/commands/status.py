@@ -1,5 +1,6 @@
-"""`sweep status STORE [--entropy [--box N]]`: progress, fingerprint, model and law, metric
-summaries; with --entropy the basin entropy of every slice."""
+"""`sweep status STORE [--verify] [--entropy [--box N]]`: progress, fingerprint, model and law,
+metric summaries; with --verify every done chunk of every variable read and checked (exit 1
+on damage); with --entropy the basin entropy of every slice."""
 
 from __future__ import annotations
 
@@ -21,6 +22,9 @@ def _box(text: str) -> int:
 def arguments(p: argparse.ArgumentParser) -> None:
     p.add_argument("store")
     p.add_argument(
+        "--verify", action="store_true", help="read and check every done chunk; exit 1 on damage"
+    )
+    p.add_argument(
         "--entropy",
         action="store_true",
         help="basin entropy, boundary basin entropy and uncertainty exponent of `success` per "
@@ -32,15 +36,21 @@ def arguments(p: argparse.ArgumentParser) -> None:
 
 
 def handle(args: argparse.Namespace) -> int:
-    from ..engine import status_text
+    if args.verify:
+        from ..repair import cli_verify
 
-    print(status_text(args.store), end="")
+        code = cli_verify(args)
+    else:
+        from ..engine import status_text
+
+        print(status_text(args.store), end="")
+        code = 0
     if args.entropy:
         from ..entropy import entropy_table
 
         print()
         print(entropy_table(args.store, box=args.box), end="")
-    return 0
+    return code
 
 
 register_command(

@@ -1069,7 +1069,7 @@ def status_text(store: str | Path) -> str:
         lines.append("success          - (no point done yet)")
     from .trust import annotation_lines  # `sweep certify` / `sweep refine` results
 
-    extra = annotation_lines(g)
+    extra = annotation_lines(g, grid)
     if extra:
         lines += ["", *extra]
     return "\n".join(lines) + "\n"

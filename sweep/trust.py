@@ -224,17 +224,24 @@ def point_label(dims: Sequence[str], coords: Mapping[str, np.ndarray], index) ->
     )
 
 
-def annotation_lines(g) -> list[str]:
-    """The `sweep status` lines of a store's annotations: certification and refinements."""
+def annotation_lines(g, grid=None) -> list[str]:
+    """The `sweep status` lines of a store's annotations: certification and refinements
+    (``grid``: the store's; chunks that cannot be read are counted apart)."""
     out = []
     if "certified" in g:
-        c = np.asarray(g["certified"][...])
+        if grid is None:
+            c, bad = np.asarray(g["certified"][...]), []
+        else:
+            from .engine import _read_chunks
+
+            c, bad = _read_chunks(g["certified"], grid, 255)
         checked = c != 255
         if checked.any():
             out.append(
                 f"certified        {percent(share(c[checked] == 1))} of "
                 f"{int(checked.sum()):,} checked points unchanged with dt/2 and friction_eps/2 "
                 f"({int((c == 0).sum()):,} flip; `sweep certify`)"
+                + (f"; {len(bad)} chunks of it cannot be read" if bad else "")
             )
     if "refine" in g:
         for name, sub in _groups(g["refine"]):

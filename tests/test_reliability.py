@@ -442,3 +442,99 @@ def test_a_finished_read_only_store_has_nothing_to_do(
         for root in (store, partial):
             for p in [root, *root.rglob("*")]:
                 p.chmod(p.stat().st_mode | 0o200)
+
+
+# -- 7. the trust path: a multi-fidelity run killed in either pass ---------------------------
+
+#: the same grid as a multi-fidelity sweep; every batch of the full pass (16 points each) is
+#: committed at once (checkpoint_s = 0), so a kill in that pass leaves full-model points saved
+MF = (
+    "--set", "model.kind='multifidelity'", "--set", "multifidelity.checkpoint_s=0",
+    "--set", "multifidelity.batch_points=16", "--set", "run.retry_backoff=0.5",
+)  # fmt: skip
+
+
+def _chunk_files(store: Path, name: str) -> int:
+    folder = store / name
+    return len(list(folder.glob("c.*"))) if folder.is_dir() else 0
+
+
+def _sigkill(proc) -> None:
+    try:
+        os.killpg(proc.pid, signal.SIGKILL)
+    finally:
+        proc.wait(timeout=60)
+        proc.log.close()
+    wait_group_gone(proc.pid)
+
+
+def test_a_multifidelity_run_killed_in_either_pass_resumes_to_the_undisturbed_store(work, tmp_path):
+    """SIGKILL of the process group once 8 chunks of the averaged pass are committed; the
+    resume, SIGKILLed again once the full pass has committed full-model points; the last
+    resume (whose first full-model batch fails once and is retried) computes only the
+    full-model points not saved, and the store equals an undisturbed multi-fidelity run of
+    the same config in every variable and point; `sweep status --verify` finds it sound.
+    Each chunk commit waits 0.25 s and each full-model batch 0.3 s (a fault preload that
+    costs no CPU) so that the kills land mid-pass."""
+    import xarray as xr
+
+    shutil.copy(work / "small.toml", tmp_path / "small.toml")
+    r = sweep("run", "small.toml", *MF, "-o", "ref.zarr", "-q", cwd=tmp_path)
+    assert r.returncode == 0, r.stdout + r.stderr
+    untrusted = int(re.search(r"multi-fidelity: ([\d,]+) points", r.stdout)[1].replace(",", ""))
+    assert untrusted >= 80, r.stdout  # at least 5 batches: the second kill lands mid-pass
+    marks = tmp_path / "marks"
+    marks.mkdir()
+    slow = env(
+        MAGPEND_TEST_FAULTS=json.dumps(
+            {"marks": str(marks), "delay_s": 0.25, "batch_delay_s": 0.3}
+        ),
+        DASK_DISTRIBUTED__WORKER__PRELOAD=json.dumps([str(FAULTS)]),
+    )
+    store = tmp_path / "s.zarr"
+    args = ("run", "small.toml", *MF, "-o", store.name, "-q")
+
+    proc = start_sweep(*args, cwd=tmp_path, log=tmp_path / "run0.log", extra_env=slow)
+    wait_for(lambda: _chunk_files(store, "success_averaged") >= 8, 180, "8 averaged chunks", proc)
+    _sigkill(proc)
+    n_avg = _chunk_files(store, "success_averaged")
+    assert 8 <= n_avg < N_CHUNKS and _chunk_files(store, "decided_by") == 0
+
+    proc = start_sweep(*args, cwd=tmp_path, log=tmp_path / "run1.log", extra_env=slow)
+    wait_for(lambda: _chunk_files(store, "decided_by") >= 2, 240, "full-model commits", proc)
+    _sigkill(proc)
+    out = (tmp_path / "run1.log").read_text()
+    # the averaged chunks committed before the first kill were not computed again (a chunk
+    # whose commit was cut before its success_averaged file is not proven: computed again)
+    assert f"({n_avg} already done); computing {N_CHUNKS - n_avg} chunks" in out, out
+    assert _chunk_files(store, "success_averaged") == N_CHUNKS
+    assert _chunk_files(store, "done") == 0  # killed before the final commits
+    saved = int((xr.open_zarr(store, mask_and_scale=False)["decided_by"].values == 1).sum())
+    assert 0 < saved < untrusted
+
+    # to the end; the first full-model batch fails once (an OSError) and is retried
+    once = env(
+        MAGPEND_TEST_FAULTS=json.dumps({"marks": str(marks), "batch_oserror_once": True}),
+        DASK_DISTRIBUTED__WORKER__PRELOAD=json.dumps([str(FAULTS)]),
+    )
+    r = sweep(*args, cwd=tmp_path, env=once)
+    assert r.returncode == 0, r.stdout + r.stderr
+    assert (marks / "batch-oserror").exists()
+    retried = (
+        r"sweep run: full model: batch \d+ \(\d+ points\) failed \(OSError: \[Errno 5\] "
+        r"injected transient I/O error in a batch\); retry 1 of 2 in 0.5 s"
+    )
+    assert re.search(retried, r.stdout), r.stdout
+    assert "computing" not in r.stdout, r.stdout  # no averaged chunk left to compute
+    assert f"untrusted points ({saved:,} already in the store)" in r.stdout, r.stdout
+    assert f"{untrusted - saved:,} computed now" in r.stdout, r.stdout
+    a = xr.open_zarr(store, mask_and_scale=False)
+    b = xr.open_zarr(tmp_path / "ref.zarr", mask_and_scale=False)
+    assert set(a.data_vars) == set(b.data_vars)
+    for name in b.data_vars:
+        np.testing.assert_array_equal(a[name].values, b[name].values, err_msg=name, strict=True)
+    assert np.all(a["done"].values == 1)
+    r = sweep("status", store, "--verify", cwd=tmp_path)
+    assert r.returncode == 0, r.stdout + r.stderr
+    assert "damaged          0 chunks" in r.stdout and "staged           0 chunks" in r.stdout
+    assert f"sound            {N_CHUNKS} of {N_CHUNKS} chunks" in r.stdout, r.stdout

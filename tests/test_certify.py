@@ -68,11 +68,17 @@ def _points(cfg):
     return coords, {k: m.reshape(-1) for k, m in zip(coords, mesh, strict=True)}
 
 
-def test_converged_setting_is_certified_away_from_boundaries(work, client):
+@pytest.fixture(scope="module")
+def converged(work, client):
     cfg = load_config(work / "c.toml")
     store = work / "converged.zarr"
     run_sweep(cfg, store, client=client, quiet=True)
-    report = run_certify(store, client=client)
+    return store, run_certify(store, client=client)
+
+
+def test_converged_setting_is_certified_away_from_boundaries(work, client, converged):
+    cfg = load_config(work / "c.toml")
+    store, report = converged
     assert report.checked == 144
     assert report.agreement("interior") >= 0.99, report.agreement("interior")
     assert report.agreement() >= 0.99
@@ -87,6 +93,40 @@ def test_converged_setting_is_certified_away_from_boundaries(work, client):
     again = run_sweep(cfg, store, client=client, quiet=True)
     assert again.chunks_computed == 0
     assert "certified        " in status_text(store)
+
+
+def test_a_damaged_annotation_is_reported_and_repaired_without_touching_the_results(
+    work, converged, tmp_path
+):
+    """`certified` is committed chunk by chunk with checksums: a truncated chunk of it is
+    named by `sweep status --verify` (exit 1); `sweep repair` deletes it (those points read
+    as not checked) and computes nothing; every other value of the store stays."""
+    import shutil
+
+    from sweep.fencing import chunk_file
+    from sweep.grid import Grid
+
+    store = tmp_path / "annotated.zarr"
+    shutil.copytree(converged[0], store)
+    grid = Grid.from_config(load_config(work / "c.toml"))
+    before = xr.open_zarr(store, mask_and_scale=False).load()
+    f = chunk_file(store, "certified", grid.block_index(1))
+    f.write_bytes(f.read_bytes()[:-3])
+    r = sweep_cli("status", store, "--verify", cwd=work)
+    assert r.returncode == 1, r.stdout + r.stderr
+    assert "chunk 1 (" in r.stdout and "annotation certified: unreadable" in r.stdout, r.stdout
+    r = sweep_cli("repair", store, cwd=work)
+    assert r.returncode == 0, r.stdout + r.stderr
+    assert "0 damaged chunks recomputed" in r.stdout and "nothing to do" in r.stdout, r.stdout
+    r = sweep_cli("status", store, "--verify", cwd=work)
+    assert r.returncode == 0, r.stdout + r.stderr
+    after = xr.open_zarr(store, mask_and_scale=False).load()
+    region = grid.region(1)
+    for name in before.data_vars:
+        want = before[name].values.copy()
+        if name == "certified":
+            want[region] = 255  # not checked any more
+        np.testing.assert_array_equal(after[name].values, want, err_msg=name)
 
 
 @pytest.fixture(scope="module")

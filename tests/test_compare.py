@@ -88,3 +88,18 @@ def test_resume_status_and_refusals(compared):
     assert r.returncode == 2 and "variables" in r.stderr
     r = sweep_cli("compare", REGION, "--set", "control.i0=0.4", "-o", store, cwd=work)
     assert r.returncode == 2 and "--overwrite" in r.stderr
+
+
+def test_limits_apply_to_a_comparison_and_nothing_is_written(compared):
+    """`sweep compare` runs through the engine's checks: a grid beyond limits.confirm_points
+    needs --yes; an averaged config whose full model would take more than limits.max_steps
+    steps is refused (the comparison integrates the full model too); exit 2, one line."""
+    work, _, _ = compared
+    big = work / "big.zarr"
+    r = sweep_cli("compare", REGION, "--set", "limits.confirm_points=100", "-o", big, cwd=work)
+    assert r.returncode == 2 and "pass --yes" in r.stderr and not big.exists(), r.stderr
+    assert r.stderr.strip().count("\n") == 0
+    fine = ["--set", "model.kind='averaged'", "--set", "integrator.dt=1e-6"]
+    r = sweep_cli("compare", REGION, *fine, "-o", big, cwd=work)
+    assert r.returncode == 2 and not big.exists(), r.stderr
+    assert "integrator.dt" in r.stderr and "limits.max_steps" in r.stderr, r.stderr

@@ -131,46 +131,69 @@ def _same(a: Path, b: Path) -> None:
         np.testing.assert_array_equal(da[v], db[v], err_msg=v, strict=True)
 
 
+def _epoch(store: Path) -> str:
+    """The store's epoch: the test commits as the run that owns the store would."""
+    from sweep.fencing import commit_lock, read_epoch
+
+    with commit_lock(store) as fd:
+        return read_epoch(fd)
+
+
+def _drop(store: Path, grid: Grid, names, chunks) -> None:
+    """Delete the chunk files of ``names`` in ``chunks`` (what a run had not committed)."""
+    from sweep.fencing import chunk_file
+
+    for c in chunks:
+        for name in names:
+            chunk_file(store, name, grid.block_index(c)).unlink(missing_ok=True)
+
+
 def test_resume_in_the_full_pass_is_identical(stores, work, client):
-    import zarr
+    """The state a run leaves when killed after a checkpoint of its full pass: every
+    averaged chunk committed, half of the full-model points committed (their metrics and
+    decided_by = full), the others still holding the averaged values, no chunk final."""
+    from sweep.fencing import write_chunk_fenced
+    from sweep.store import open_group
 
     store = work / "resume_full.zarr"
     shutil.copytree(stores["multifidelity"], store)
-    g = zarr.open_group(str(store), mode="r+")
-    decided = np.asarray(g["decided_by"][...])
-    full_pts = np.flatnonzero(decided.reshape(-1) == FULL)
-    lost = full_pts[::2]  # half of the full pass never written, the rest checkpointed
-    averaged_pts = np.flatnonzero(decided.reshape(-1) != FULL)
-    for name, value in (("decided_by", 255), ("done", 0)):
-        arr = np.asarray(g[name][...]).reshape(-1)
-        arr[lost] = value
-        arr[averaged_pts] = value  # the final write had not happened either
-        g[name][...] = arr.reshape(decided.shape)
-    t = np.asarray(g["t_stop"][...]).reshape(-1)
-    t[lost] = -1.0  # whatever was there is overwritten by the recomputation
-    g["t_stop"][...] = t.reshape(decided.shape)
     cfg = load_config(work / "mf.toml")
+    grid = Grid.from_config(cfg)
+    mf, avg = _data(store), _data(stores["averaged"])
+    full_pts = mf["decided_by"] == FULL
+    lost = np.zeros(grid.shape, bool)
+    lost.flat[np.flatnonzero(full_pts)[::2]] = True
+    kept = full_pts & ~lost
+    names = [m.name for m in Records.from_config(cfg).metrics]
+    _drop(store, grid, ("decided_by", "done"), grid.chunk_ids())
+    epoch = _epoch(store)
+    g = open_group(store)
+    for c, r in grid.iter_regions():
+        if not full_pts[r].any():
+            continue
+        blocks = {n: np.where(lost[r], avg[n][r], np.asarray(g[n][r])) for n in names}
+        blocks["decided_by"] = np.where(kept[r], FULL, 255).astype(np.uint8)
+        write_chunk_fenced(store, grid.block_index(c), r, blocks, epoch, last="decided_by")
+    r = sweep_cli("status", store, "--verify", cwd=work)
+    assert r.returncode == 0, r.stdout + r.stderr  # staged chunks are no damage
+    assert f"staged           {grid.n_chunks} chunks" in r.stdout, r.stdout
     report = run_sweep(cfg, store, client=client, quiet=True)
-    assert report.chunks_computed == 0 and report.full_pass.computed == lost.size
+    assert report.chunks_computed == 0 and report.full_pass.computed == lost.sum()
     _same(store, stores["multifidelity"])
 
 
 def test_resume_in_the_averaged_pass_is_identical(stores, work, client):
-    import zarr
-
+    """Killed in the averaged pass: chunks 0 and 7 never committed, nothing of the full pass."""
     store = work / "resume_avg.zarr"
     shutil.copytree(stores["multifidelity"], store)
     cfg = load_config(work / "mf.toml")
     grid = Grid.from_config(cfg)
-    g = zarr.open_group(str(store), mode="r+")
-    for c in (0, 7):
-        r = grid.region(c)
-        g["success_averaged"][r] = 255
-        g["P_min"][r] = np.nan
-    g["decided_by"][...] = 255
-    g["done"][...] = 0
+    names = [v for v in _data(store) if v not in ("decided_by", "done")]
+    _drop(store, grid, names, (0, 7))
+    _drop(store, grid, ("decided_by", "done"), grid.chunk_ids())
     report = run_sweep(cfg, store, client=client, quiet=True)
     assert sorted(s["chunk"] for s in report.computed) == [0, 7]
+    assert report.full_pass.computed == report.full_pass.untrusted
     _same(store, stores["multifidelity"])
 
 
@@ -214,6 +237,11 @@ def test_status_entropy_and_config_errors(stores, work):
     assert "multifidelity.seed_dims" in r.stderr and "allowed: E0, P0, Delta0" in r.stderr
     r = sweep_cli("run", work / "mf.toml", "--set", "multifidelity.ratio=2", cwd=work)
     assert r.returncode == 2 and "multifidelity.ratio" in r.stderr
+    # the limits count the full pass's steps (t_end / dt), not the averaged pass's
+    r = sweep_cli("run", work / "mf.toml", "--set", "integrator.dt=5e-7", "-o",
+                  work / "bad.zarr", cwd=work)  # fmt: skip
+    assert r.returncode == 2 and not (work / "bad.zarr").exists(), r.stderr
+    assert "integrator.dt" in r.stderr and "limits.max_steps" in r.stderr, r.stderr
 
 
 def test_a_full_model_config_ignores_the_multifidelity_section(work):

@@ -23,8 +23,8 @@ from pathlib import Path
 
 import numpy as np
 
+from .basins import percent, share
 from .config import Config, ConfigError
-from .labels import percent, share
 
 #: the checks: name -> (what is halved, how the config key is found)
 CHECKS = ("dt/2", "friction_eps/2")

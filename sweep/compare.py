@@ -180,8 +180,8 @@ def summary(store: str | Path, limit: int = 8) -> str:
     ConfigError
         Not a comparison store.
     """
+    from .basins import percent, share
     from .engine import _read_chunks, resume_command
-    from .labels import percent, share
     from .store import inspect_store, open_group
     from .trust import boundary_of, by_value_table
 

@@ -208,10 +208,24 @@ def check_store_path(info, overwrite: bool, fingerprint: str, cfg: Config | None
             )
 
 
+def layout_workers(cfg: Config, workers: int, local: bool, client=None) -> int:
+    """The number of workers a new store's chunks are laid out for (``Grid.from_config``
+    splits a grid into at least that many chunks): the local cluster's ``workers``; a batch
+    [cluster]'s cores x jobs; the workers of ``client``; else ``workers`` (--workers or
+    run.workers: with --scheduler, give the cluster's number of workers)."""
+    if client is not None:
+        return max(1, len(client.nthreads()))
+    if not local and cfg.cluster.kind in ("slurm", "pbs"):
+        return cfg.cluster.cores * cfg.cluster.jobs
+    return workers
+
+
 def store_layout(info, cfg: Config, grid: Grid) -> tuple[Config, Grid, str]:
     """The store's own layout when it holds this sweep in other chunks (a config that differs
-    only in run.chunk_points, or a store of a version that chunked differently): returns the
-    config with the store's chunk_points, the store's grid and a note; else (cfg, grid, "")."""
+    only in run.chunk_points, a store laid out for another number of workers, or a store of a
+    version that chunked differently): returns the config with the store's chunk_points, the
+    store's grid and a note (none when only the number of workers differs: the layout follows
+    the workers by design); else (cfg, grid, "")."""
     if info.kind != "sweep" or (info.chunks == grid.chunks and info.shape == grid.shape):
         return cfg, grid, ""
     try:
@@ -232,6 +246,8 @@ def store_layout(info, cfg: Config, grid: Grid) -> tuple[Config, Grid, str]:
         store_grid = Grid(grid.coords, info.chunks)
     except ValueError:
         return cfg, grid, ""
+    if stored.run.chunk_points == cfg.run.chunk_points:
+        return adopted, store_grid, ""  # laid out for another number of workers
     note = (
         f"the store is laid out in chunks {info.chunks} (run.chunk_points = "
         f"{stored.run.chunk_points}), this config asks for run.chunk_points = "
@@ -289,6 +305,8 @@ class RunReport:
     note: str = ""
     #: the cause that made the run give up on every chunk left ("" if it did not)
     stopped: str = ""
+    #: chunks the store holds done at the end of a run with failures (None: not read)
+    saved: int | None = None
     #: what ran: "sweep run", "sweep compare" (log lines, progress bar, messages)
     command: str = "sweep run"
     #: the report of a later pass (the multi-fidelity full pass, ``sweep.multifidelity``)
@@ -317,7 +335,9 @@ class ChunksFailed(RuntimeError):
             super().__init__(message)
             return
         failed = report.failed
-        saved = report.chunks_before + report.chunks_computed
+        saved = report.saved
+        if saved is None:
+            saved = report.chunks_before + report.chunks_computed
         if report.stopped:
             super().__init__(
                 f"stopped after {STOP_AFTER_FAILURES} or more failed attempts in a row "
@@ -403,7 +423,8 @@ def _start_resource_tracker() -> None:
 
 #: a local cluster has one core per worker and nothing to spare: no statistical profiler
 #: sampling the task threads every 10 ms, no work stealing (the scheduler queues the tasks and
-#: hands one to each worker as it frees up); together about 5 % of the throughput on 2 cores.
+#: hands one to each worker as it frees up): both take throughput from the workers' cores
+#: (benchmarks/RESULTS.md L27).
 #: A task whose worker dies fails at once (KilledWorker): the engine's own retries, with
 #: backoff, decide what happens next; each one-thread worker holds one task at a time, so a
 #: task that kills its worker takes no innocent queued task with it.
@@ -483,6 +504,7 @@ def run_sweep(
     client=None,
     yes: bool = True,
     command: str = "",
+    invocation: str = "",
     product: Product | None = None,
 ) -> RunReport:
     """run_sweep(cfg, store, *, workers, scheduler, overwrite, quiet) -> RunReport.
@@ -501,7 +523,9 @@ def run_sweep(
     workers : int, optional
         Worker processes of the LocalCluster started when neither ``scheduler``, a batch
         ``[cluster]`` nor ``client`` is given (default run.workers; each pinned to a core of
-        its own when there are enough).
+        its own when there are enough). A new store is split into at least as many chunks
+        as there are workers (``layout_workers``), so a small grid keeps every one busy; a
+        store of this sweep keeps its own layout.
     scheduler : str, optional
         Address of a running Dask scheduler (default cluster.address of kind "scheduler").
     overwrite : bool
@@ -516,6 +540,9 @@ def run_sweep(
         Run a sweep beyond limits.confirm_points / confirm_core_hours (the CLI's --yes).
     command : str
         The `sweep run` command that resumes the store (recorded as ``run_command``).
+    invocation : str
+        The full command line of this run (`sweep run CONFIG --set ... -o ...`), recorded in a
+        new store's ``history`` and ``command_line`` (default `sweep run NAME`).
     product : Product, optional
         What the run computes (default ``product_for(cfg)``: a sweep of cfg's model kind;
         ``sweep.compare.PRODUCT`` for `sweep compare`).
@@ -550,7 +577,7 @@ def run_sweep(
     check_workers(workers, local)
     check_grid_given(cfg)
     check_store_location(store)
-    grid = Grid.from_config(cfg)
+    grid = Grid.from_config(cfg, layout_workers(cfg, workers, local, client))
     info = inspect_store(store)
     note = ""
     if not overwrite:
@@ -583,7 +610,14 @@ def run_sweep(
             store.parent.mkdir(parents=True, exist_ok=True)
             try:
                 lock = create_new_store(
-                    store, cfg, grid, name, epoch, command=command, layout=layout
+                    store,
+                    cfg,
+                    grid,
+                    name,
+                    epoch,
+                    command=command,
+                    invocation=invocation,
+                    layout=layout,
                 )
                 created = True
                 stack.callback(lock.release)
@@ -606,7 +640,10 @@ def run_sweep(
             if fresh:
                 replace = temp_sibling(store)
                 stack.callback(shutil.rmtree, replace, True)
-                write_template(replace, cfg, grid, name, command=command, layout=layout)
+                write_template(
+                    replace, cfg, grid, name, command=command, invocation=invocation,
+                    layout=layout,
+                )  # fmt: skip
             else:
                 todo, epoch, later = _plan_resume(
                     store, grid, report, lock.read_only, layout, product.command
@@ -645,8 +682,34 @@ def run_sweep(
             raise Interrupted(signal_number(err), line) from None
     report.wall_s = time.perf_counter() - t_start
     if report.failed:
+        _count_saved(store, grid, report, layout)
+    if report.failed:
         raise ChunksFailed(report, cfg.run.retries + 1)
     return report
+
+
+def _count_saved(store: Path, grid: Grid, report: RunReport, layout: Layout) -> None:
+    """What a run with failures saved, read from the store once its workers are gone: a task
+    cancelled after the run gave up may still have committed its chunk (its epoch was this
+    run's), so the chunks the store holds done are saved, and not failed. A chunk of a store
+    with a later pass is saved once its first pass's last variable is committed."""
+    from .fencing import chunk_file, key_separator
+
+    try:
+        if layout.later:
+            last = [n for n in layout.names if n != layout.later][-1]
+            sep = key_separator(store, last)
+            done = np.array(
+                [chunk_file(store, last, grid.block_index(c), sep).is_file()
+                 for c in grid.chunk_ids()]
+            )  # fmt: skip
+        else:
+            done = chunks_done(read_done(store), grid)
+    except Exception:  # an unreadable done: the report's own count stands
+        return
+    for chunk in [c for c in report.failed if done[c]]:
+        del report.failed[chunk]
+    report.saved = int(done.sum())
 
 
 def _plan_resume(

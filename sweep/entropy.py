@@ -230,8 +230,8 @@ def entropy_table(store, box: int = DEFAULT_BOX, var: str | None = None) -> str:
 
 
 def _table(store, info, box: int, var: str) -> str:
+    from .basins import periodic_dims
     from .config import ConfigError
-    from .labels import periodic_dims
     from .store import DONE, open_group
 
     g = open_group(store)

@@ -51,11 +51,11 @@ from typing import Any
 
 import numpy as np
 
+from .basins import axes_of, boundary_mask, dilate, periodic_dims
 from .config import Config
 from .engine import ChunksFailed, Product
 from .fencing import write_chunk_fenced
 from .grid import Grid, check_region
-from .labels import axes_of, boundary_mask, dilate, periodic_dims
 from .records import Records, unpack
 from .store import DONE, _quiet_zarr, layout_for, open_group, write_chunk
 
@@ -131,8 +131,8 @@ class Rule:
         mf = cfg.multifidelity
         dims = grid.dims
         default = [d for d in ("E0", "P0", "Delta0") if len(grid.coords[d]) > 1]
-        seed = mf.seed_dims if mf is not None and mf.seed_dims is not None else default
-        flood = mf.flood_dims if mf is not None and mf.flood_dims is not None else seed
+        seed = mf.seed_dims if mf.seed_dims is not None else default
+        flood = mf.flood_dims if mf.flood_dims is not None else seed
         periodic = axes_of(dims, periodic_dims(grid.coords))
         return cls(axes_of(dims, seed), axes_of(dims, flood), periodic)
 
@@ -330,8 +330,8 @@ def full_pass(
 
     fcfg = cfg.with_model("full")
     mf = cfg.multifidelity
-    batch = mf.batch_points if mf is not None and mf.batch_points else grid.capacity
-    every = mf.checkpoint_s if mf is not None else 60.0
+    batch = mf.batch_points or grid.capacity
+    every = mf.checkpoint_s
     batcher = Batcher(client, fcfg, records, batch, label="sweep run: full model")
     workers = batcher.workers
     commits = _Commits(store, grid, records, epoch, decided)

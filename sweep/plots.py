@@ -9,21 +9,28 @@ controlled one, ``maps_figure`` draws any of them with one shared colour scale, 
 ``cost_table``/``cost_figure`` give success against coil Joule energy per gain setting.
 ``time_history_figure(ds, compare=None)`` draws a ``sweep.simulate.simulate`` output.
 
-The text helpers every figure of the package uses live here once: ``units_tex`` (UDUNITS
-to typeset units), ``axis_label`` (a coordinate's long_name and units), ``value_text``,
-``pi_axis`` (angle ticks in multiples of pi). Figures are ``matplotlib.figure.Figure``
-objects (no pyplot state), safe in any process.
+A map never misleads about what it shows: an axis needs several values (a one-value axis is
+refused); the title names every dimension averaged over (with its number of values) and every
+fixed value with its units (selected, or the store's only value; the nearest value taken by
+--sel, and what was asked), the model, law and magnets; ``map_notes`` gives the same as console
+lines (a warning when control gains are averaged over: that mixes different controllers); a
+0/1 map (success, held) not averaged over anything gets a yes/no legend, not a colour bar;
+angle axes are ticked in multiples of pi.
+
+Labels, units, values and angle ticks come from ``sweep.labels``, the one place for them
+(``units_tex``, ``with_units``, ``axis_label``, ``value_text``, ``pi_axis`` are re-exported
+here for the figure modules). Figures are ``matplotlib.figure.Figure`` objects (no pyplot
+state), safe in any process.
 """
 
 from __future__ import annotations
 
 import math
 import os
-import re
 import textwrap
 import warnings
 from collections.abc import Sequence
-from dataclasses import dataclass, replace
+from dataclasses import dataclass, field, replace
 from pathlib import Path
 
 import numpy as np
@@ -32,74 +39,32 @@ from matplotlib.colors import ListedColormap
 from matplotlib.figure import Figure
 from matplotlib.lines import Line2D
 from matplotlib.patches import Patch
-from matplotlib.ticker import FuncFormatter, MultipleLocator
 
 from .config import ConfigError
+from .labels import (
+    axis_label,
+    is_angle,
+    number_text,
+    pi_axis,
+    point_texts,
+    units_tex,
+    value_text,
+    with_units,
+)
+
+__all__ = [
+    "SUCCESS_SHADED", "BasinMap", "axis_label", "basin_map", "basin_map_figure", "can_compare",
+    "compare_figure", "compare_maps", "cost_figure", "cost_table", "facet_maps", "gain_dims",
+    "map_notes", "map_title", "maps_figure", "open_store", "pareto_front", "parse_sel",
+    "pi_axis", "selection_text", "time_history_figure", "units_tex", "value_text", "with_units",
+]  # fmt: skip
 
 #: variables shaded only where the point succeeded (their value describes the localization)
 SUCCESS_SHADED = ("t_reach", "E_reach")
 
-# -- text helpers shared by every figure ---------------------------------------------------
-
-_UNIT_TOKEN = re.compile(r"^([A-Za-z]+)(-?\d+)?$")
-
-
-def units_tex(units: str | None) -> str:
-    """units_tex(units) -> the UDUNITS string typeset for matplotlib ("rad2 s-2" ->
-    "rad$^{2}$ s$^{-2}$"); "" for unitless ("1", "", None)."""
-    if not units or units == "1":
-        return ""
-    out = []
-    for tok in str(units).split():
-        m = _UNIT_TOKEN.match(tok)
-        if m and m.group(2):
-            out.append(f"{m.group(1)}$^{{{m.group(2)}}}$")
-        else:
-            out.append(tok)
-    return " ".join(out)
-
-
-def with_units(text: str, units: str | None) -> str:
-    """with_units(text, units) -> "text [units]" (typeset), or text for unitless."""
-    u = units_tex(units)
-    return f"{text} [{u}]" if u else text
-
-
-def axis_label(ds: xr.Dataset, dim: str, width: int = 60) -> str:
-    """axis_label(ds, dim) -> "dim: long_name [units]" of a coordinate or variable, wrapped."""
-    attrs = ds[dim].attrs
-    name = attrs.get("long_name", dim)
-    label = f"{dim}: {name}" if name != dim else dim
-    return "\n".join(textwrap.wrap(with_units(label, attrs.get("units")), width))
-
-
-def value_text(value: float, units: str | None = None) -> str:
-    """value_text(value, units) -> "0.35 A" (4 significant digits, typeset units)."""
-    u = units_tex(units)
-    return f"{value:.4g} {u}" if u else f"{value:.4g}"
-
-
-def _pi_format(x: float, _pos=None) -> str:
-    n = round(x / (math.pi / 2))
-    if abs(x - n * math.pi / 2) > 1e-9:
-        return f"{x:.3g}"
-    if n == 0:
-        return "0"
-    num, den = (n, 2) if n % 2 else (n // 2, 1)
-    sign = "-" if num < 0 else ""
-    num = abs(num)
-    top = "" if num == 1 else str(num)
-    return f"${sign}{top}\\pi$" if den == 1 else f"${sign}{top}\\pi/2$"
-
-
-def pi_axis(axis) -> None:
-    """pi_axis(ax.xaxis or ax.yaxis) -> None: ticks at multiples of pi/2, labelled with pi."""
-    axis.set_major_locator(MultipleLocator(math.pi / 2))
-    axis.set_major_formatter(FuncFormatter(_pi_format))
-
 
 def _is_angle(ds: xr.Dataset, dim: str) -> bool:
-    return ds[dim].attrs.get("units") == "rad" and dim.startswith("Delta")
+    return is_angle(str(ds[dim].attrs.get("units", "")))
 
 
 def _is_boolean(attrs) -> bool:
@@ -137,6 +102,10 @@ class BasinMap:
     asked: dict[str, float] | None = None
     label: str = ""
     only_success: bool = False
+    #: every dimension held at one value: selected, or the store's only value
+    fixed: dict[str, float] = field(default_factory=dict)
+    #: the number of values of each dimension in ``reduced``
+    reduced_sizes: dict[str, int] = field(default_factory=dict)
 
 
 def open_store(store: str | os.PathLike) -> xr.Dataset:
@@ -222,8 +191,21 @@ def _axes(ds, x, y, picks, exclude=()) -> tuple[str, str | None]:
     if x is not None and x == y:
         raise ConfigError(f"--y {y!r}: the same dimension as --x; pick another")
     free = [d for d in ds.dims if d not in picks and d not in exclude and ds.sizes[d] > 1]
+    for flag, dim in (("--x", x), ("--y", y)):
+        if dim is not None and ds.sizes[dim] < 2:
+            several = ", ".join(f"{d} ({ds.sizes[d]})" for d in free) or "none"
+            raise ConfigError(
+                f"{flag} {dim!r}: {dim} has one value in this store "
+                f"({number_text(float(ds[dim].values[0]))}), an axis needs several; "
+                f"allowed: {several}"
+            )
+    if not free:
+        raise ConfigError(
+            f"nothing to map: every dimension of the store has one value or is selected "
+            f"({_dims_text(ds)}); drop a --sel"
+        )
     if x is None:
-        x = "E0" if "E0" in free or not free else free[0]
+        x = "E0" if "E0" in free else free[0]
         if x == y:
             x = next((d for d in free if d != y), x)
     if y is None:
@@ -269,7 +251,8 @@ def basin_map(
     Raises
     ------
     ConfigError
-        A bad argument, named (--x, --y, --sel, --var).
+        A bad argument, named (--x, --y, --sel, --var), an axis with one value, or a store
+        with no dimension of several values left to draw.
     """
     picks = parse_sel(sel or [], ds)
     _check_var(ds, var)
@@ -301,9 +284,12 @@ def basin_map(
     data.attrs = dict(ds[var].attrs)
     any_done = to_map(done, "max") == 1
     n_missing = int((done == 0).sum().compute())
+    single = {d: float(np.ravel(ds[d].values)[0]) for d in ds.dims if ds.sizes[d] == 1}
+    fixed = {d: selected.get(d, single.get(d)) for d in ds.dims if d in selected or d in single}
     return BasinMap(
-        data, any_done, x, y, var, reduced, selected, n_missing, asked=picks, only_success=only
-    )
+        data, any_done, x, y, var, reduced, selected, n_missing, asked=picks,
+        only_success=only, fixed=fixed, reduced_sizes={d: int(ds.sizes[d]) for d in reduced},
+    )  # fmt: skip
 
 
 def facet_maps(
@@ -407,39 +393,100 @@ def _reduction_word(m: BasinMap) -> str:
 
 
 def selection_text(ds: xr.Dataset, m: BasinMap, dims: Sequence[str] | None = None) -> str:
-    """selection_text(ds, m, dims=None) -> "i0 = 0.35 A (nearest to 0.3), P0 = 0": the values
-    taken (of ``dims``, default all), and the value asked for where the nearest one was
-    taken."""
+    """selection_text(ds, m, dims=None) -> "i0 = 0.35 A (nearest to 0.3), P0 = 0": the fixed
+    values (selected, or the store's only value; of ``dims``, default all) with their units,
+    and the value asked for where the nearest one was taken."""
     parts = []
-    for d, v in m.selected.items():
+    for d, v in (m.fixed or m.selected).items():
         if dims is not None and d not in dims:
             continue
         text = f"{d} = {value_text(v, ds[d].attrs.get('units'))}"
         asked = (m.asked or {}).get(d)
         if asked is not None and not math.isclose(asked, v, rel_tol=1e-9, abs_tol=1e-12):
-            text += f" (nearest to {asked:g})"
+            text += f" (nearest to {number_text(asked, 6)})"
         parts.append(text)
     return ", ".join(parts)
 
 
+def _reduced_text(m: BasinMap, dims: Sequence[str]) -> str:
+    return ", ".join(f"{d} ({m.reduced_sizes.get(d, '?')} values)" for d in dims)
+
+
+def run_text(ds: xr.Dataset) -> str:
+    """run_text(ds) -> "full model, law feedback, small magnets" from the store's attributes."""
+    a = ds.attrs
+    run = [
+        f"{a['model']} model" if a.get("model") else "",
+        f"law {a['control_law']}" if a.get("control_law") else "",
+        f"{a['magnets']} magnets" if a.get("magnets") else "",
+    ]
+    return ", ".join(r for r in run if r)
+
+
 def map_title(ds: xr.Dataset, m: BasinMap, maps: Sequence[BasinMap] = ()) -> str:
-    """map_title(ds, m, maps=()) -> what the panels show: the variable and its reduction, the
-    dimensions averaged over, the selected values (nearest matches stated) and the points
-    not done yet; with ``maps`` (all panels of a figure), only what every panel shares (a
-    facet value or the free/controlled i0 is each panel's own title)."""
+    """map_title(ds, m, maps=()) -> what the panels show, one statement per line: the
+    variable and its reduction over the dimensions averaged over (each with its number of
+    values); "at" the fixed values with units (the value --sel took, and the value asked where
+    the nearest was taken); the model, law and magnets; the points not done yet. With
+    ``maps`` (all panels of a figure), only what every panel shares (a facet value or the
+    free/controlled i0 is each panel's own title)."""
     maps = list(maps) or [m]
     reduced = [d for d in m.reduced if all(d in k.reduced for k in maps)]
-    shared = [d for d in m.selected if all(k.selected.get(d) == m.selected[d] for k in maps)]
-    title = _reduction_word(replace(m, reduced=tuple(reduced)))
+    fixed = m.fixed or m.selected
+    shared = [d for d in fixed if all((k.fixed or k.selected).get(d) == fixed[d] for k in maps)]
+    lines = [_reduction_word(replace(m, reduced=tuple(reduced)))]
     if reduced:
-        title += f" over {', '.join(reduced)}"
+        lines[0] += f" over {_reduced_text(m, reduced)}"
     sel = selection_text(ds, m, shared)
     if sel:
-        title += f" at {sel}"
+        lines.append(f"at {sel}")
+    if run_text(ds):
+        lines.append(run_text(ds))
     missing = max(k.n_missing for k in maps)
     if missing:
-        title += f"\n({missing} points not done yet)"
-    return title
+        lines.append(f"({missing} points not done yet)")
+    return "\n".join(lines)
+
+
+def _gain_dims() -> set[str]:
+    """The dimensions that are control gains (a mean over them mixes different controllers)."""
+    import kernels as K
+
+    return set(K.gain_specs())
+
+
+def map_notes(ds: xr.Dataset, m: BasinMap) -> list[str]:
+    """map_notes(ds, m) -> console lines of what the map does not show: a "note:" for each
+    --sel that took a nearest value, a "warning:" when it averages over dimensions (gains
+    named: a mean over gains mixes different controllers)."""
+    out = []
+    for d, asked in (m.asked or {}).items():
+        took = m.selected[d]
+        if not math.isclose(asked, took, rel_tol=1e-9, abs_tol=1e-12):
+            values = np.asarray(ds[d].values, np.float64)
+            shown = ", ".join(number_text(v) for v in values[:8]) + (
+                ", ..." if values.size > 8 else ""
+            )
+            out.append(
+                f"note: --sel {d}={number_text(asked, 6)} took {d} = "
+                f"{value_text(took, ds[d].attrs.get('units'), tex=False)}, the nearest of "
+                f"{shown}"
+            )
+    if m.reduced:
+        gains = [d for d in m.reduced if d in _gain_dims()]
+        how = "the largest value (worst code)" if _is_code(m.data.attrs) else "the mean"
+        if m.only_success:
+            how += " over successful points"
+        msg = (
+            f"warning: {m.var} is reduced to {how} over {_reduced_text(m, m.reduced)}, "
+            "which are not on the axes"
+        )
+        if gains:
+            are = "is a control gain" if len(gains) == 1 else "are control gains"
+            msg += f"; {', '.join(gains)} {are}: the map mixes different controllers"
+        msg += f"; pick values with --sel {m.reduced[0]}=VALUE or put them on --x/--y"
+        out.append(msg)
+    return out
 
 
 def _colour_label(m: BasinMap) -> str:
@@ -486,7 +533,16 @@ def _format_axis(ds: xr.Dataset, ax, dim: str, which: str, values: np.ndarray) -
     if _is_log(values):
         (ax.set_xscale if which == "x" else ax.set_yscale)("log")
     elif _is_angle(ds, dim):
-        pi_axis(axis)
+        pi_axis(axis, float(np.min(values)), float(np.max(values)))
+
+
+def _binary(m: BasinMap) -> bool:
+    """A 0/1 map drawn as yes/no: a flag of values 0 and 1 not averaged over anything."""
+    return _is_boolean(m.data.attrs) and not m.reduced
+
+
+#: colours of the yes/no legend of a binary map: viridis' ends, as the fraction scale uses
+_NO, _YES = "#440154", "#fde725"
 
 
 def _draw_map(ds, ax, m: BasinMap, kw: dict, *, empty: str):
@@ -495,11 +551,15 @@ def _draw_map(ds, ax, m: BasinMap, kw: dict, *, empty: str):
     xv = np.asarray(m.data[m.x].values)
     handles: list = []
     if m.y is None:
-        ax.plot(xv, m.data.values, "o-", label=m.label or m.var)
+        binary = _binary(m)
+        ax.plot(xv, m.data.values, "o" if binary else "o-", label=m.label or m.var)
         if "vmin" in kw:
-            pad = 0.05 * (kw["vmax"] - kw["vmin"])
-            ax.set_ylim(kw["vmin"] - pad, kw["vmax"] + pad)
+            lo, hi = (0.0, 1.0) if binary else (kw["vmin"], kw["vmax"])
+            pad = 0.05 * (hi - lo)
+            ax.set_ylim(lo - pad, hi + pad)
         ax.set_ylabel(_colour_label(m))
+        if binary:
+            ax.set_yticks([0, 1], labels=["no", "yes"])
         _format_axis(ds, ax, m.x, "x", xv)
         ax.grid(alpha=0.3)
         return None, handles
@@ -537,8 +597,10 @@ def maps_figure(
     maps[1] - maps[0] (what control adds over the free system) on its own diverging scale.
 
     Panels are titled by the map's ``label`` (a facet value, "free system") and the figure
-    by what every panel shares: the variable, its reduction, the selection (nearest matches
-    stated), the model and law.
+    by what every panel shares (``map_title``): the variable, its reduction, the fixed values
+    (nearest matches stated), the model, law and magnets; ``title`` (--title) is a heading
+    above it. Maps of a 0/1 variable not averaged over anything get a yes/no legend instead
+    of a colour bar.
     """
     if not maps:
         raise ValueError("maps_figure needs at least one map")
@@ -554,6 +616,9 @@ def maps_figure(
     code = _is_code(m0.data.attrs)
     if code:
         kw["cmap"] = "viridis"
+    binary = all(_binary(m) for m in maps)
+    if binary:  # yes/no, a legend instead of a 0-1 colour bar
+        kw = {"vmin": -0.5, "vmax": 1.5, "cmap": ListedColormap([_NO, _YES])}
     empty = "no successful point" if m0.only_success else "no value (NaN)"
     meshes, handles = [], {}
     if one_d and len(maps) > 1:  # profiles overlaid in one panel
@@ -568,7 +633,13 @@ def maps_figure(
             handles.update({p.get_label(): p for p in h})
             if m.label:
                 ax.set_title(m.label, fontsize="medium")
-        if meshes[0] is not None:
+        if binary and meshes[0] is not None:
+            yes_no = {
+                f"{m0.var}: yes": Patch(facecolor=_YES, edgecolor="0.5", label=f"{m0.var}: yes"),
+                f"{m0.var}: no": Patch(facecolor=_NO, edgecolor="0.5", label=f"{m0.var}: no"),
+            }
+            handles = yes_no | handles
+        elif meshes[0] is not None:
             cb = fig.colorbar(meshes[0], ax=list(axs[: len(maps)]), shrink=0.9)
             cb.set_label(_colour_label(m0))
             if code and "flag_meanings" in m0.data.attrs:
@@ -591,29 +662,33 @@ def maps_figure(
             fontsize="small",
             frameon=False,
         )
-    law, model = ds.attrs.get("control_law"), ds.attrs.get("model")
-    text = title or map_title(ds, m0, maps)
-    if (law or model) and not title:
-        text += f"\n{model} model, law {law}"
+    text = map_title(ds, m0, maps)
+    if title:  # a heading (--title) above what the map shows, which is always said
+        text = f"{title}\n{text}"
     fig.suptitle(text, fontsize="medium")
     return fig
 
 
-def compare_figure(ds: xr.Dataset, free: BasinMap, controlled: BasinMap) -> Figure:
+def compare_figure(
+    ds: xr.Dataset, free: BasinMap, controlled: BasinMap, title: str | None = None
+) -> Figure:
     """compare_figure(ds, free, controlled) -> Figure: the free system beside the controlled
     one on one colour scale and, for 0/1 variables (success, held), a third panel of what
     control adds (controlled - free fraction). Other variables get no difference panel: a
     difference of mean times over different sets of successful points is no effect of
     control."""
     two_d = free.y is not None
-    return maps_figure(ds, [free, controlled], difference=two_d and _is_boolean(free.data.attrs))
+    diff = two_d and _is_boolean(free.data.attrs)
+    return maps_figure(ds, [free, controlled], difference=diff, title=title)
 
 
-def basin_map_figure(ds: xr.Dataset, m: BasinMap) -> Figure:
-    """basin_map_figure(ds, m) -> matplotlib Figure: pcolormesh of one BasinMap (a line for
-    1-D maps), axes labeled from the coordinates' long_name and units, a colour bar from the
-    variable's (flag meanings as ticks for status codes)."""
-    return maps_figure(ds, [m])
+def basin_map_figure(ds: xr.Dataset, m: BasinMap, title: str | None = None) -> Figure:
+    """basin_map_figure(ds, m, title=None) -> matplotlib Figure: pcolormesh of one BasinMap (a
+    line for 1-D maps), axes labeled from the coordinates' long_name and typeset units (angles
+    in multiples of pi), a colour bar from the variable's (flag meanings as ticks for status
+    codes; a yes/no legend for a 0/1 map not averaged); ``title`` is a heading above the
+    map's own title (``map_title``)."""
+    return maps_figure(ds, [m], title=title)
 
 
 # -- control cost ----------------------------------------------------------------------------
@@ -955,7 +1030,11 @@ def time_history_figure(ds: xr.Dataset, compare: xr.Dataset | None = None) -> Fi
 
     _mark_times(left, ds, t)
     left[0].set_xlim(t[0], t[-1])
-    head = f"{ds.attrs.get('title', 'trajectory')}\n{own}, {_verdict(ds, t)}"
+    state, gains = point_texts(ds.attrs)
+    head = str(ds.attrs.get("title", "trajectory")).split("; ", 1)[0]
+    if state:
+        head += f"\n{state}; {gains}"
+    head += f"\n{own}, {_verdict(ds, t)}"
     if compare is not None:
         head += f"\ndashed: {other}, {_verdict(compare, compare['t'].values)}"
     fig.suptitle(head, fontsize="medium")

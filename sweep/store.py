@@ -21,7 +21,6 @@ a time, released by the kernel when its process ends in any way (a SIGKILL inclu
 
 from __future__ import annotations
 
-import datetime as _dt
 import errno
 import fcntl
 import json
@@ -217,22 +216,28 @@ def global_attrs(
     name: str = "",
     metrics: tuple[K.Metric, ...] | None = None,
     command: str = "",
+    invocation: str = "",
     program: str = "sweep run",
 ) -> dict[str, Any]:
-    """global_attrs(cfg, name="", metrics=None, command="") -> the store's global attributes:
-    those of SPEC section 6, CF title/source/history/Conventions, and ``metrics`` (the metric
-    variables in record order). ``name`` (the config file's) goes into the history;
-    ``command`` (the `sweep run` command that resumes the store, without -o) into
-    ``run_command``."""
+    """global_attrs(cfg, name="", metrics=None, command="", invocation="", program="sweep
+    run") -> the store's global attributes: those of SPEC section 6, CF
+    title/source/history/Conventions, ``metrics`` (the metric variables in record order) and
+    the provenance (``sweep.provenance``: the command line, JAX and jaxlib versions, the git
+    commit of a checkout). ``invocation``: the full command line (`sweep run CONFIG --set ...
+    -o ...`), recorded in ``history`` and ``command_line`` (default: ``program`` and ``name``,
+    the config file's); ``command`` (the command that resumes the store, without -o) goes
+    into ``run_command``."""
+    from .provenance import attributes
+
     metrics = tuple(K.METRICS.values()) if metrics is None else metrics
     model = cfg.model.kind
     form = "full (6)-(7)" if model == "full" else f"averaged ({cfg.model.form})"
-    now = _dt.datetime.now(_dt.UTC).replace(microsecond=0).isoformat()
     version = software_version()
+    prov = attributes(invocation or f"{program} {name}".strip())
     return {
         "title": f"Basin map of magnetic energy localization ({cfg.control.law}, {model} model)",
         "source": f"magpend-sweep {version}: JAX fixed-step RK4 with streamed metrics",
-        "history": f"{now} created by `{program} {name}`".replace("  ", " "),
+        "history": prov.pop("history"),
         "Conventions": CONVENTIONS,
         "config": cfg.to_toml(),
         "config_sha256": cfg.fingerprint(),
@@ -250,6 +255,7 @@ def global_attrs(
         "dims": list(cfg.grid_coords()),
         "metrics": [m.name for m in metrics],
         **({"run_command": command} if command else {}),
+        **prov,
     }
 
 
@@ -259,10 +265,11 @@ def template(
     name: str = "",
     metrics: tuple[K.Metric, ...] | None = None,
     command: str = "",
+    invocation: str = "",
     layout: Layout | None = None,
 ):
-    """template(cfg, grid, name="", metrics=None, command="", layout=None) -> lazy
-    xarray.Dataset of the store.
+    """template(cfg, grid, name="", metrics=None, command="", invocation="", layout=None) ->
+    lazy xarray.Dataset of the store.
 
     Coordinates with their CF attributes (``config.dim_attrs``), one variable per metric
     record (default kernels.METRICS), the layout's extra variables (``layout``: default
@@ -293,7 +300,7 @@ def template(
         )
         for v, (dt, at, fill) in layout.specs().items()
     }
-    g_attrs = global_attrs(cfg, name, layout.metrics, command, layout.program)
+    g_attrs = global_attrs(cfg, name, layout.metrics, command, invocation, layout.program)
     g_attrs.update(layout.attrs)
     if layout.extra:
         g_attrs["extra_variables"] = list(layout.extra)
@@ -309,18 +316,21 @@ def write_template(
     name: str = "",
     metrics: tuple[K.Metric, ...] | None = None,
     command: str = "",
+    invocation: str = "",
     layout: Layout | None = None,
 ) -> None:
-    """write_template(folder, cfg, grid, name="", metrics=None, command="", layout=None) ->
-    None: the template (metadata and coordinates, no chunk of data) into ``folder``.
+    """write_template(folder, cfg, grid, name="", metrics=None, command="", invocation="",
+    layout=None) -> None: the template (metadata and coordinates, no chunk of data) into
+    ``folder``.
 
     A variable with a declared fill value (a metric record's ``declare_fill``, an extra
     variable's fill) gets it as _FillValue and as the zarr fill value (xarray then reads it,
-    and every chunk not written yet, as missing); the other integer variables declare none (0
-    is a value there: false, ok, not computed; ``done`` tells which points are computed).
+    and every chunk not written yet, as missing: every built-in metric does, so a half-done
+    store never reads as success = 0 where nothing was computed). ``done`` declares none: its
+    0 (not computed) is a value, the mask that tells computed points from missing values.
     """
     layout = layout or layout_for(cfg, metrics)
-    ds = template(cfg, grid, name, command=command, layout=layout)
+    ds = template(cfg, grid, name, command=command, invocation=invocation, layout=layout)
     encoding = encodings(layout.specs(), grid.chunks)
     with _quiet_zarr():
         ds.to_zarr(
@@ -413,6 +423,7 @@ def create_store(
     metrics: tuple[K.Metric, ...] | None = None,
     epoch: str | None = None,
     command: str = "",
+    invocation: str = "",
     layout: Layout | None = None,
 ) -> None:
     """create_store(path, cfg, grid, name="", metrics=None) -> None: write the template
@@ -426,7 +437,7 @@ def create_store(
     path = Path(path)
     tmp = temp_sibling(path)
     try:
-        write_template(tmp, cfg, grid, name, metrics, command, layout)
+        write_template(tmp, cfg, grid, name, metrics, command, invocation, layout)
         if not (path / EPOCH_NAME).exists():
             write_epoch_file(path, epoch or uuid.uuid4().hex)
         install_template(tmp, path)
@@ -443,6 +454,7 @@ def create_new_store(
     epoch: str,
     metrics: tuple[K.Metric, ...] | None = None,
     command: str = "",
+    invocation: str = "",
     layout: Layout | None = None,
 ) -> StoreLock:
     """create_new_store(path, cfg, grid, name, epoch, metrics=None) -> the store's lock, held:
@@ -463,7 +475,7 @@ def create_new_store(
     try:
         lock.acquire()  # first: a folder whose lock is held is never taken for a stale one
         write_epoch_file(tmp, epoch)
-        write_template(tmp, cfg, grid, name, metrics, command, layout)
+        write_template(tmp, cfg, grid, name, metrics, command, invocation, layout)
         fsync_tree(tmp)
         try:
             os.rename(tmp, path)

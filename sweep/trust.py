@@ -24,8 +24,8 @@ from typing import Any
 
 import numpy as np
 
+from .basins import boundary_mask, initial_state_axes, percent, periodic_dims, share
 from .config import ConfigError, config_from_dict
-from .labels import boundary_mask, initial_state_axes, percent, periodic_dims, share
 from .store import inspect_store
 
 

@@ -248,7 +248,12 @@ def test_a_full_model_config_ignores_the_multifidelity_section(work):
     plain = load_config(work / "mf.toml", ["model.kind='full'"])
     tuned = load_config(work / "mf.toml", ["model.kind='full'", "multifidelity.flood_dims=['E0']"])
     assert plain.fingerprint() == tuned.fingerprint()
-    assert load_config(work / "mf.toml").multifidelity is not None
+    # for a multi-fidelity config the rule is part of the fingerprint, the checkpoint not
+    mf = load_config(work / "mf.toml")
+    every = load_config(work / "mf.toml", ["multifidelity.checkpoint_s=5.0"])
+    assert every.fingerprint() == mf.fingerprint()
+    rule = load_config(work / "mf.toml", ["multifidelity.flood_dims=['E0']"])
+    assert rule.fingerprint() != mf.fingerprint()
 
 
 def test_dead_lane_padding_changes_no_value(work):

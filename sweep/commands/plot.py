@@ -1,9 +1,12 @@
 """`sweep plot STORE [--x DIM --y DIM] [--sel DIM=VALUE ...] [--var NAME] [--facet DIM]
-[--no-compare] [--cost] [-o FIG]`: basin maps and the control-cost view of a store."""
+[--no-compare] [--cost] [--title TEXT] [--dpi N] [-o FIG]`: basin maps and the control-cost
+view of a store; what a map averages over and the values --sel took are in its title and
+printed."""
 
 from __future__ import annotations
 
 import argparse
+import sys
 from pathlib import Path
 
 from . import Command, register_command
@@ -18,7 +21,8 @@ def arguments(p: argparse.ArgumentParser) -> None:
         action="append",
         default=[],
         metavar="DIM=VALUE",
-        help="pick one value of another dimension (nearest; the title says which); repeatable",
+        help="pick one value of another dimension (nearest; the value taken is printed and "
+        "in the title); repeatable",
     )
     p.add_argument(
         "--var",
@@ -40,6 +44,10 @@ def arguments(p: argparse.ArgumentParser) -> None:
         help="success rate against mean coil Joule energy of the successful points, per "
         "gain setting (i0, eta, ...); --sel narrows the other dimensions",
     )
+    p.add_argument("--title", help="a heading above the figure's own title")
+    p.add_argument(
+        "--dpi", type=float, default=120.0, help="resolution of a raster figure (default 120)"
+    )
     p.add_argument("-o", "--output", dest="out", help="figure path (default next to the store)")
 
 
@@ -56,10 +64,13 @@ def handle(args: argparse.Namespace) -> int:
         cost_figure,
         cost_table,
         facet_maps,
+        map_notes,
         maps_figure,
         open_store,
     )
 
+    if not 10 <= args.dpi <= 1200:
+        raise ConfigError(f"--dpi {args.dpi:g}: allowed: 10 <= dpi <= 1200 (dots per inch)")
     ds = open_store(args.store)
     if args.overrides:  # validated against the store's config; a computed store cannot change
         text = ds.attrs.get("config", "")
@@ -75,7 +86,9 @@ def handle(args: argparse.Namespace) -> int:
                 )
         out = check_figure_path(args.out or store.with_name(f"{stem}.cost.png"), "-o")
         fig = cost_figure(ds, cost_table(ds, args.sel))
-        kind = "cost"
+        if args.title:
+            fig.suptitle(args.title)
+        kind, notes = "cost", []
     elif args.facet:
         maps = facet_maps(ds, args.facet, x=args.x, y=args.y, sel=args.sel, var=args.var)
         m = maps[0]
@@ -83,20 +96,22 @@ def handle(args: argparse.Namespace) -> int:
         out = check_figure_path(
             args.out or store.with_name(f"{stem}.{m.var}.{axes}.by-{args.facet}.png"), "-o"
         )
-        fig = maps_figure(ds, maps)
-        kind = f"{len(maps)} panels"
+        fig = maps_figure(ds, maps, title=args.title)
+        kind, notes = f"{len(maps)} panels", map_notes(ds, m)
     else:
         m = basin_map(ds, x=args.x, y=args.y, sel=args.sel, var=args.var)
         axes = m.x if m.y is None else f"{m.x}-{m.y}"
         out = check_figure_path(args.out or store.with_name(f"{stem}.{m.var}.{axes}.png"), "-o")
         if args.compare and can_compare(ds, m):
             free, ctrl = compare_maps(ds, x=m.x, y=m.y, sel=args.sel, var=args.var)
-            fig = compare_figure(ds, free, ctrl)
-            kind = "free vs controlled"
+            fig = compare_figure(ds, free, ctrl, title=args.title)
+            kind, notes = "free vs controlled", map_notes(ds, ctrl)
         else:
-            fig = maps_figure(ds, [m])
-            kind = "map"
-    atomic_write(out, lambda tmp: fig.savefig(tmp, dpi=120))
+            fig = maps_figure(ds, [m], title=args.title)
+            kind, notes = "map", map_notes(ds, m)
+    for line in notes:
+        print(f"sweep plot: {line}", file=sys.stderr)
+    atomic_write(out, lambda tmp: fig.savefig(tmp, dpi=args.dpi))
     print(f"wrote {out} ({kind})")
     return 0
 

@@ -13,7 +13,7 @@ from jax import Array
 
 from ._names import FRICTION_SMOOTHINGS
 from ._params import ModelParams
-from ._xla_math import divisor_sqrt
+from ._xla_math import divisor_sqrt, exp_nonpositive
 
 
 def smooth_sgn(v: Array, eps, smoothing: str = "tanh") -> Array:
@@ -72,8 +72,8 @@ def full_forces(y: Array, p: ModelParams, i1, i2, smoothing: str = "tanh") -> tu
     dv = v1 - v2
     dphi = phi1 - phi2
     inv_b = 1.0 / p.b  # multiplications below, see smooth_sgn
-    mag1 = 2.0 * p.kmag * i1 * phi1 * jnp.exp(-(phi1 * phi1) * inv_b)
-    mag2 = 2.0 * p.kmag * i2 * phi2 * jnp.exp(-(phi2 * phi2) * inv_b)
+    mag1 = 2.0 * p.kmag * i1 * phi1 * exp_nonpositive(-(phi1 * phi1) * inv_b)
+    mag2 = 2.0 * p.kmag * i2 * phi2 * exp_nonpositive(-(phi2 * phi2) * inv_b)
     f1 = (
         2.0 * W * (p.zeta1 * smooth_sgn(v1, p.friction_eps, smoothing) + p.alpha * dv)
         + W2 * (p.beta * dphi - phi1 * phi1 * phi1 / 6.0)

@@ -9,6 +9,8 @@ import jax.numpy as jnp
 from jax import Array
 from jax.scipy.special import i0e, i1e
 
+from ._xla_math import exp_nonpositive
+
 
 def magnetic_potential(phi: Array, a: Array | float, b: Array | float) -> Array:
     """magnetic_potential(phi, a, b) -> U_mag(phi) = a [1 - exp(-phi^2 / b)], eq. (2).
@@ -27,7 +29,7 @@ def magnetic_potential(phi: Array, a: Array | float, b: Array | float) -> Array:
     array
         Potential per unit current, N m rad / A, of phi's shape.
     """
-    return a * (1.0 - jnp.exp(-(phi * phi) / b))
+    return a * (1.0 - exp_nonpositive(-(phi * phi) / b))
 
 
 def magnetic_torque(phi: Array, a: Array | float, b: Array | float) -> Array:
@@ -46,7 +48,7 @@ def magnetic_torque(phi: Array, a: Array | float, b: Array | float) -> Array:
     array
         Torque per unit current, N m / A (positive current repels).
     """
-    return (2.0 * a / b) * jnp.exp(-(phi * phi) / b) * phi
+    return (2.0 * a / b) * exp_nonpositive(-(phi * phi) / b) * phi
 
 
 def bessel_gain_reference(z: Array) -> Array:

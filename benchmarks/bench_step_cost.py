@@ -13,11 +13,12 @@ checked by the vector registers of code compiled under it):
 
 1. The step's parts, ns per lane-step at a fixed batch (no early exit): the project's step,
    then variants that each remove one part: the smooth sign tanh (replaced by a clip of the same
-   data flow), the magnetic exp (replaced by 1 - x), the controller (law ``none``: no
+   data flow), the magnetic exp (replaced by 1 + x), the controller (law ``none``: no
    observation, no law), the metric and verdict update (RK4 steps alone,
-   ``integrate_trajectory``); a part costs the difference. The numba peer's scalar step
-   alongside. A variant that only reformulates (the same arithmetic) must give the same
-   metrics bit for bit, checked.
+   ``integrate_trajectory``); a part costs the difference. The step with XLA's own exp
+   (``jnp.exp``) in the torque instead of ``kernels._xla_math.exp_nonpositive`` (same labels,
+   checked), and the numba peer's scalar step alongside. A variant that only reformulates (the
+   same arithmetic) must give the same metrics bit for bit, checked.
 2. Early exit on a full horizon: the lane-steps each side actually computes (the project's
    segments run frozen and padding lanes until a compaction; numba stops each trajectory at
    its verdict), the time inside the compiled segments and outside them (compaction gathers,
@@ -61,6 +62,7 @@ def _variants(K, prob):
     import jax.numpy as jnp
 
     from kernels import _full
+    from kernels._xla_math import exp_nonpositive
 
     def rhs_with(smooth, gauss):
         def forces(y, p, i1, i2):
@@ -102,11 +104,13 @@ def _variants(K, prob):
     out = {
         "step": (K.FULL, fb),
         # the same formula written here: must cost and compute the same (checked)
-        "step (copy)": (dataclasses.replace(K.FULL, rhs=rhs_with(jnp.tanh, jnp.exp)), fb),
-        "no tanh": (dataclasses.replace(K.FULL, rhs=rhs_with(clip1, jnp.exp)), fb),
+        "step (copy)": (dataclasses.replace(K.FULL, rhs=rhs_with(jnp.tanh, exp_nonpositive)), fb),
+        "no tanh": (dataclasses.replace(K.FULL, rhs=rhs_with(clip1, exp_nonpositive)), fb),
+        # XLA's own exp in the torque (the step before kernels._xla_math.exp_nonpositive)
+        "XLA exp": (dataclasses.replace(K.FULL, rhs=rhs_with(jnp.tanh, jnp.exp)), fb),
         "no exp": (dataclasses.replace(K.FULL, rhs=rhs_with(jnp.tanh, one_plus)), fb),
         "algebraic smooth sign": (
-            dataclasses.replace(K.FULL, rhs=rhs_with(algebraic, jnp.exp)),
+            dataclasses.replace(K.FULL, rhs=rhs_with(algebraic, exp_nonpositive)),
             fb,
         ),
         "no controller": (K.FULL, none),
@@ -181,6 +185,7 @@ def parts(payload: dict) -> dict:
     same = {
         "step (copy)": bits("step (copy)", "step"),
         "Q by sqrt and divide": bits("Q by sqrt and divide", "step"),
+        "XLA exp": bool(np.array_equal(first["XLA exp"]["success"], first["step"]["success"])),
         "Q by a * rsqrt(b)": bool(
             np.array_equal(first["Q by a * rsqrt(b)"]["success"], first["step"]["success"])
         ),
@@ -350,6 +355,8 @@ def report_parts(r: dict, ghz: float) -> list[str]:
         ("  controller: observation (E, P, Q) and law, 4 per step", step - ns["no controller"]),
         ("  metric and verdict update", step - ns["RK4 only"]),
         ("  the rest of RK4 (polynomial terms, stage sums)", None),
+        ("the step with XLA's exp (jnp.exp) in the torque", ns["XLA exp"]),
+        ("  XLA's exp of the magnetic torque (8 per step)", ns["XLA exp"] - ns["no exp"]),
         ("Q by a * rsqrt(b) (the step as XLA rewrites it)", ns["Q by a * rsqrt(b)"]),
         ("Q by sqrt and divide (rewrite avoided)", ns["Q by sqrt and divide"]),
         ("smooth sign v / sqrt(v^2 + eps^2) instead of tanh", ns["algebraic smooth sign"]),
@@ -368,6 +375,7 @@ def report_parts(r: dict, ghz: float) -> list[str]:
         "the project's step (RK4, observation, law, metrics, verdict)": "step",
         "Q by a * rsqrt(b) (the step as XLA rewrites it)": "Q by a * rsqrt(b)",
         "Q by sqrt and divide (rewrite avoided)": "Q by sqrt and divide",
+        "the step with XLA's exp (jnp.exp) in the torque": "XLA exp",
         "smooth sign v / sqrt(v^2 + eps^2) instead of tanh": "algebraic smooth sign",
         "numba's scalar step (its label logic only)": "numba step",
     }
@@ -386,7 +394,9 @@ def report_parts(r: dict, ghz: float) -> list[str]:
         + "; kernels' Q is the sqrt-and-divide form "
         + ("(bit for bit)" if same["Q by sqrt and divide"] else "(NOT bit for bit)")
         + "; the rsqrt form's labels "
-        + ("are the same." if same["Q by a * rsqrt(b)"] else "DIFFER."),
+        + ("are the same" if same["Q by a * rsqrt(b)"] else "DIFFER")
+        + "; XLA's exp gives "
+        + ("the same labels." if same.get("XLA exp", True) else "DIFFERENT labels."),
     ]
     return L
 

@@ -235,13 +235,18 @@ class RigOverrides(_Strict):
 
 
 class ModelSection(_Strict):
-    """[model]: ``kind`` ("full" (6)-(7) or "averaged"), ``averaged_form`` ("envelope",
-    regular at P = +-1, or "epd", (17)), ``magnets`` (Table 2 preset), ``friction_eps``
-    (rad/s), ``friction_smoothing`` (the full model's smooth sign: "tanh" or "algebraic"),
-    ``phi_max`` (rad), ``p_singular`` (status 3 of the epd form), ``params``."""
+    """[model]: ``kind`` ("full" (6)-(7), "averaged", or "multifidelity": the averaged model
+    everywhere and the full model where its verdict is not trusted, see [multifidelity]),
+    ``averaged_form`` ("envelope", regular at P = +-1, or "epd", (17)), ``magnets`` (Table 2
+    preset), ``friction_eps`` (rad/s), ``friction_smoothing`` (the full model's smooth sign:
+    "tanh" or "algebraic"), ``phi_max`` (rad), ``p_singular`` (status 3 of the epd form),
+    ``params``."""
 
-    kind: Literal["full", "averaged"] = key(
-        "full", doc="full model (6)-(7), or the averaged model (17) (leading-order averaging)"
+    kind: Literal["full", "averaged", "multifidelity"] = key(
+        "full",
+        doc="full model (6)-(7), the averaged model (17) (leading-order averaging), or "
+        "multifidelity: the averaged model everywhere and the full model where its verdict is "
+        "not trusted ([multifidelity])",
     )
     #: averaged sweeps use the regular envelope form; "epd" is the (E, P, Delta) form (17)
     averaged_form: Literal["envelope", "epd"] = key(
@@ -273,10 +278,11 @@ class ModelSection(_Strict):
 
     @model_validator(mode="after")
     def _smoothing_of_the_full_model(self):
-        if self.kind != "full" and self.friction_smoothing != K.FRICTION_SMOOTHINGS[0]:
+        full = ("full", "multifidelity")  # the full pass of "multifidelity" takes it too
+        if self.kind not in full and self.friction_smoothing != K.FRICTION_SMOOTHINGS[0]:
             raise ValueError(
                 f"model.friction_smoothing = {self.friction_smoothing!r} applies to the full "
-                f"model only (model.kind = 'full'); the averaged forms take "
+                f"model only (model.kind = 'full' or 'multifidelity'); the averaged forms take "
                 f"{K.FRICTION_SMOOTHINGS[0]!r}"
             )
         return self
@@ -284,7 +290,7 @@ class ModelSection(_Strict):
     @property
     def form(self) -> str:
         """The kernels model form (kernels.MODELS) this section selects: "full", or the
-        averaged model's ``averaged_form``."""
+        averaged model's ``averaged_form`` (also the first pass of "multifidelity")."""
         return "full" if self.kind == "full" else self.averaged_form
 
 
@@ -839,6 +845,7 @@ NON_RESULT_KEYS: dict[str, tuple[str, ...] | None] = {
     "run": ("workers", "retries", "retry_backoff"),
     "limits": None,
     "cluster": None,
+    "multifidelity": ("checkpoint_s",),
 }
 
 
@@ -854,6 +861,42 @@ def result_settings(data: dict) -> dict:
     return out
 
 
+class MultifidelitySection(_Strict):
+    """[multifidelity] (model.kind = "multifidelity" only): which averaged verdicts are not
+    trusted and go to the full model (docs/ARCHITECTURE.md, "Multi-fidelity sweeps").
+
+    ``seed_dims``: grid dimensions along which a grid neighbour with the other averaged
+    ``success`` label makes a point untrusted (default: every initial-state dimension the
+    grid sweeps, E0, P0, Delta0). ``flood_dims``: dimensions along which a point where the
+    full model disagrees with the averaged one makes its grid neighbours untrusted too,
+    repeated until no new disagreement turns up (default: ``seed_dims``; [] turns the flood
+    off). ``batch_points``: points per full-model task (default: run.chunk_points).
+    ``checkpoint_s``: seconds between two commits of the full pass's results (what a kill may
+    cost of that pass; not part of the fingerprint).
+    """
+
+    seed_dims: list[str] | None = key(
+        None,
+        doc="dimensions along which a neighbour with the other averaged success label makes a "
+        "point untrusted (default: the initial-state dimensions E0, P0, Delta0 the grid sweeps)",
+    )
+    flood_dims: list[str] | None = key(
+        None,
+        doc="dimensions along which a point where the full model overturns the averaged "
+        "verdict makes its neighbours untrusted too, until none is overturned (default: "
+        "seed_dims; [] for no flood)",
+    )
+    batch_points: int | None = key(
+        None, ge=1, le=1_000_000,
+        doc="points per full-model task, padded with dead lanes (default: the chunk's capacity)",
+    )  # fmt: skip
+    checkpoint_s: float = key(
+        60.0, ge=0, le=86_400, units="s",
+        doc="time between two commits of the full pass's results (what a kill may cost of it; "
+        "not in config_sha256)",
+    )  # fmt: skip
+
+
 class Config(_Strict):
     """The whole validated config (SPEC section 4); frozen. Build it with ``load_config`` or
     ``config_from_dict``, which raise ConfigError with a one-line message."""
@@ -867,15 +910,21 @@ class Config(_Strict):
     run: RunSection = RunSection()
     limits: LimitsSection = LimitsSection()
     cluster: ClusterSection = ClusterSection()
+    #: [multifidelity]: acts (and enters the fingerprint) only for model.kind =
+    #: "multifidelity"
+    multifidelity: MultifidelitySection = MultifidelitySection()
 
     @model_validator(mode="after")
     def _limits(self):
-        # before the grid values are built: a 1e21-point grid must not allocate anything
-        steps = self.integrator.t_end / self.model_dt
+        # before the grid values are built: a 1e21-point grid must not allocate anything;
+        # the steps of the finest model the run integrates (multifidelity: the full model's)
+        key = self.finest_dt_key
+        dt = getattr(self.integrator, key)
+        steps = self.integrator.t_end / dt
         if steps > self.limits.max_steps:
             raise ValueError(
-                f"integrator.t_end = {self.integrator.t_end} with integrator.{self.model_dt_key}"
-                f" = {self.model_dt}: {steps:.3g} steps per trajectory, more than "
+                f"integrator.t_end = {self.integrator.t_end} with integrator.{key}"
+                f" = {dt}: {steps:.3g} steps per trajectory, more than "
                 f"limits.max_steps = {self.limits.max_steps}; shorten t_end, take a longer step "
                 "or raise the limit"
             )
@@ -891,8 +940,21 @@ class Config(_Strict):
 
     @model_validator(mode="after")
     def _averaged_step(self):
-        if self.model.kind == "averaged":
+        if self.model.kind in ("averaged", "multifidelity"):
             self.integrator.check_step("averaged_dt")
+        return self
+
+    @model_validator(mode="after")
+    def _multifidelity_dims(self):
+        mf = self.multifidelity
+        dims = [*CORE_DIMS, *(k for k in self.grid.entries() if k not in CORE_DIMS)]
+        for key in ("seed_dims", "flood_dims"):
+            for name in getattr(mf, key) or []:
+                if name not in dims:
+                    raise ValueError(
+                        f"multifidelity.{key} = {getattr(mf, key)!r}: {name!r} is no grid "
+                        f"dimension; allowed: {', '.join(dims)}"
+                    )
         return self
 
     @model_validator(mode="after")
@@ -941,8 +1003,32 @@ class Config(_Strict):
 
     @property
     def model_dt_key(self) -> str:
-        """The [integrator] key of that step: "dt" or "averaged_dt"."""
+        """The [integrator] key of that step: "dt" or "averaged_dt" (the averaged model and
+        the first pass of "multifidelity")."""
         return "dt" if self.model.kind == "full" else "averaged_dt"
+
+    @property
+    def finest_dt_key(self) -> str:
+        """The [integrator] key of the smallest step a run of this config takes: "dt" where
+        the full model runs (full, and the full pass of multifidelity), else "averaged_dt"."""
+        return "averaged_dt" if self.model.kind == "averaged" else "dt"
+
+    def with_model(self, kind: str, **changes: Any) -> Config:
+        """with_model(kind, **changes) -> this config with ``model.kind = kind`` and other
+        values replaced by dotted keys (``with_model("full", **{"integrator.dt": 5e-4})``),
+        validated (ConfigError); [multifidelity] is kept (it only acts for that kind); the
+        averaged model takes the default friction_smoothing (it has no smooth sign)."""
+        data = self.model_dump(mode="json", exclude_none=True)
+        data["model"]["kind"] = kind
+        if kind == "averaged":
+            data["model"].pop("friction_smoothing", None)
+        for key, value in changes.items():
+            node = data
+            *path, last = key.split(".")
+            for part in path:
+                node = node.setdefault(part, {})
+            node[last] = value
+        return config_from_dict(data)
 
     def grid_coords(self) -> dict[str, np.ndarray]:
         """grid_coords() -> every sweep dimension with its values, in store order.
@@ -982,9 +1068,12 @@ class Config(_Strict):
 
     def fingerprint(self) -> str:
         """fingerprint() -> hex sha256 of the canonical config minus settings that cannot
-        change results (NON_RESULT_KEYS: workers, retries, limits, cluster): two configs with
-        equal fingerprints give the same store."""
+        change results (NON_RESULT_KEYS: workers, retries, limits, cluster, the multi-fidelity
+        checkpoint interval; [multifidelity] unless model.kind is "multifidelity"): two configs
+        with equal fingerprints give the same store."""
         data = result_settings(self.model_dump(mode="json"))
+        if self.model.kind != "multifidelity":  # [multifidelity] changes nothing then
+            data.pop("multifidelity", None)
         blob = json.dumps(data, sort_keys=True, separators=(",", ":"))
         return hashlib.sha256(blob.encode()).hexdigest()
 
@@ -1085,8 +1174,10 @@ def _format_error(err: ValidationError) -> str:
         if rule:
             return f"{loc} = {toml_text(value)} is out of range; allowed: {rule}"
     if e["type"] == "literal_error" and loc:
-        choices = [c.strip(" '") for c in str(e.get("ctx", {}).get("expected", "")).split(" or ")]
-        choices = [c for part in choices for c in part.split(", ") if c]
+        # pydantic's "'a', 'b' or 'c'": split on " or " and ", " first, then unquote
+        listed = str(e.get("ctx", {}).get("expected", "")).split(" or ")
+        choices = [c.strip(" '") for part in listed for c in part.split(", ")]
+        choices = [c for c in choices if c]
         guess = closest(value, choices) if isinstance(value, str) else None
         hint = f"; did you mean {guess!r}?" if guess else ""
         allowed = ", ".join(repr(c) for c in choices)

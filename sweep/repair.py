@@ -30,28 +30,39 @@ def _sweep_store(store: str | Path):
 
 def verify_text(store: str | Path) -> tuple[str, bool]:
     """The report of `sweep status --verify` and whether the store is sound."""
+    from .engine import annotation_variables
     from .grid import Grid
     from .integrity import describe, verify_store
-    from .store import DONE, open_group
+    from .store import open_group, verified_variables
 
     info = _sweep_store(store)
     g = open_group(store)
     grid = Grid({d: np.asarray(g[d][...]) for d in info.dims}, info.chunks)
-    names = [v for v in info.attrs.get("metrics", sorted(info.variables)) if v != DONE]
-    result = verify_store(store, grid, names)
+    names, later = verified_variables(info.attrs, sorted(info.variables))
+    optional = annotation_variables(store)
+    result = verify_store(store, grid, names, later=later, optional=optional)
     n = grid.n_chunks
-    not_done = [c for c in result.checks if not c.proven and not c.damaged]
+    not_done = [c for c in result.checks if not c.final and not c.damaged and not c.staged]
+    annotated = f" and {len(optional)} annotations" if optional else ""
     lines = [
-        f"verify           {len(names) + 1} variables of {n} chunks read and checked "
-        "(presence, decoding and checksum, plausible values)",
+        f"verify           {len(names) + 1} variables{annotated} of {n} chunks read and "
+        "checked (presence, decoding and checksum, plausible values)",
         f"sound            {len(result.sound)} of {n} chunks done and proven by their data",
         f"not done         {len(not_done)} chunks",
-        f"damaged          {len(result.damaged)} chunks",
     ]
+    if later:
+        lines.append(
+            f"staged           {len(result.staged)} chunks: first pass proven, {later} not "
+            "complete (the later pass finishes them when the run resumes)"
+        )
+    lines.append(f"damaged          {len(result.damaged)} chunks")
     lines += [f"  {describe(c, grid)}" for c in result.damaged]
     if result.rebuilt:
         lines.append(f"done to rebuild  {len(result.rebuilt)} chunks")
         lines += [f"  {describe(c, grid)}" for c in result.rebuilt]
+    if result.annotations:
+        lines.append(f"annotations      {len(result.annotations)} chunks with damaged files")
+        lines += [f"  {describe(c, grid)}" for c in result.annotations]
     if not result.clean:
         repair = shlex.join(["sweep", "repair", str(store)])
         lines.append(
@@ -92,7 +103,7 @@ def store_config(info, overrides: list[str]) -> Config:
 def cli_repair(args) -> int:
     """`sweep repair STORE [--workers N] [--scheduler ADDRESS] [-q]`: verify, repair, and
     compute every chunk the store's data do not prove, with the store's own config."""
-    from .engine import _log, report_run, run_sweep
+    from .engine import _log, product_for, report_run, run_sweep
 
     info = _sweep_store(args.store)
     cfg = store_config(info, args.overrides)
@@ -105,6 +116,7 @@ def cli_repair(args) -> int:
         quiet=args.quiet,
         yes=True,
         command=str(info.attrs.get("run_command", "")),
+        product=product_for(cfg, info.attrs.get("product")),
     )
     _log(
         f"sweep repair: {len(report.repaired)} damaged chunks recomputed, "

@@ -29,8 +29,9 @@ import shutil
 import time
 import uuid
 import warnings
+from collections.abc import Mapping
 from contextlib import contextmanager
-from dataclasses import dataclass
+from dataclasses import dataclass, field
 from pathlib import Path
 from typing import Any
 
@@ -44,6 +45,7 @@ from .fencing import (
     EPOCH_NAME,
     STAGING_NAME,
     fsync_dir,
+    fsync_file,
     fsync_tree,
     write_chunk_fenced,
     write_epoch_file,
@@ -66,6 +68,107 @@ _DONE_ATTRS = {
     "flag_values": [0, 1],
     "flag_meanings": "not_computed computed",
 }
+
+
+#: variables a multi-fidelity store holds besides the metrics: (dtype, CF attributes, fill
+#: value declared as _FillValue: 255 reads as missing, "not computed yet")
+MULTIFIDELITY_VARIABLES: dict[str, tuple[str, dict[str, Any], Any]] = {
+    "success_averaged": (
+        "uint8",
+        {
+            "units": "1",
+            "long_name": "success of the averaged model (the multi-fidelity sweep's first pass)",
+            "flag_values": [0, 1],
+            "flag_meanings": "false true",
+        },
+        255,
+    ),
+    "decided_by": (
+        "uint8",
+        {
+            "units": "1",
+            "long_name": "decided by the full model (1) or the averaged one (0), whose verdict "
+            "and metrics the point holds (missing: undecided)",
+            "flag_values": [0, 1],
+            "flag_meanings": "averaged full",
+        },
+        255,
+    ),
+}
+#: variables and groups the trust tools add to a finished store (``sweep certify``,
+#: ``sweep refine``): not part of a run's layout, kept when a run resumes
+ANNOTATIONS = ("certified", "t_reach_shift", "refine")
+
+
+@dataclass(frozen=True, eq=False)
+class Layout:
+    """What one kind of store holds besides its coordinates: a `sweep run` of each model kind,
+    a `sweep compare`.
+
+    Parameters
+    ----------
+    metrics : tuple of kernels.Metric
+        The metric records, one data variable each (their dtype, attributes, fill).
+    extra : dict of str to (str, dict, object)
+        Further data variables: {name: (dtype, CF attributes, declared fill value or None)}.
+    attrs : dict
+        Global attributes added to (or replacing) those of ``global_attrs``.
+    later : str, optional
+        The extra variable a later pass completes (the multi-fidelity full pass's
+        ``decided_by``): a chunk whose first pass is committed while ``later`` is missing or
+        holds its fill value is *staged*, not damaged (``sweep.integrity``).
+    program : str
+        The command that creates such stores (the ``history`` attribute).
+    """
+
+    metrics: tuple[K.Metric, ...]
+    extra: Mapping[str, tuple[str, dict[str, Any], Any]] = field(default_factory=dict)
+    attrs: Mapping[str, Any] = field(default_factory=dict)
+    later: str | None = None
+    program: str = "sweep run"
+
+    @property
+    def names(self) -> tuple[str, ...]:
+        """The data variables in store order, ``done`` excluded."""
+        return (*(m.name for m in self.metrics), *self.extra)
+
+    def specs(self) -> dict[str, tuple[str, dict[str, Any], Any]]:
+        """{name: (dtype, CF attributes, declared fill or None)} of every data variable, in
+        store order, ``done`` last."""
+        out = {m.name: (m.dtype, dict(m.attrs), m.fill_value if m.declare_fill else None)
+               for m in self.metrics}  # fmt: skip
+        out.update({k: (dt, dict(at), fill) for k, (dt, at, fill) in self.extra.items()})
+        out[DONE] = ("uint8", dict(_DONE_ATTRS), None)
+        return out
+
+    @property
+    def bytes_per_point(self) -> int:
+        """Uncompressed bytes one grid point takes in the store (every variable)."""
+        return sum(np.dtype(dt).itemsize for dt, _, _ in self.specs().values())
+
+
+def layout_for(cfg: Config, metrics: tuple[K.Metric, ...] | None = None) -> Layout:
+    """layout_for(cfg, metrics=None) -> the Layout of a `sweep run` of ``cfg``: the metric
+    records (default kernels.METRICS), and for model.kind = "multifidelity" the variables of
+    MULTIFIDELITY_VARIABLES with ``decided_by`` completed by the full pass."""
+    metrics = tuple(K.METRICS.values()) if metrics is None else metrics
+    if cfg.model.kind != "multifidelity":
+        return Layout(metrics)
+    attrs = {
+        "model_form": f"multifidelity: averaged ({cfg.model.form}) where trusted, full (6)-(7) "
+        "elsewhere",
+        "dt": cfg.integrator.dt,
+        "averaged_dt": cfg.integrator.averaged_dt,
+    }
+    return Layout(metrics, dict(MULTIFIDELITY_VARIABLES), attrs, later="decided_by")
+
+
+def verified_variables(attrs: Mapping[str, Any], members=()) -> tuple[tuple[str, ...], str | None]:
+    """verified_variables(attrs) -> (the data variables a store's chunks must hold, ``done``
+    excluded; the variable a later pass completes, or None), from its global attributes."""
+    names = [v for v in attrs.get("metrics", members) if v != DONE]
+    names += [v for v in attrs.get("extra_variables", []) if v not in names]
+    return tuple(names), attrs.get("later_variable")
 
 
 def variables(metrics: tuple[K.Metric, ...] | None = None) -> dict[str, tuple[str, dict]]:
@@ -114,22 +217,23 @@ def global_attrs(
     metrics: tuple[K.Metric, ...] | None = None,
     command: str = "",
     invocation: str = "",
+    program: str = "sweep run",
 ) -> dict[str, Any]:
-    """global_attrs(cfg, name="", metrics=None, command="", invocation="") -> the store's
-    global attributes: those of SPEC section 6, CF title/source/history/Conventions,
-    ``metrics`` (the metric variables in record order) and the provenance
-    (``sweep.provenance``: the command line, JAX and jaxlib versions, the git commit of a
-    checkout). ``invocation``: the full command line (`sweep run CONFIG --set ... -o ...`),
-    recorded in ``history`` and ``command_line`` (default `sweep run NAME`, ``name`` the
-    config file's); ``command`` (the `sweep run` command that resumes the store, without
-    -o) goes into ``run_command``."""
+    """global_attrs(cfg, name="", metrics=None, command="", invocation="", program="sweep
+    run") -> the store's global attributes: those of SPEC section 6, CF
+    title/source/history/Conventions, ``metrics`` (the metric variables in record order) and
+    the provenance (``sweep.provenance``: the command line, JAX and jaxlib versions, the git
+    commit of a checkout). ``invocation``: the full command line (`sweep run CONFIG --set ...
+    -o ...`), recorded in ``history`` and ``command_line`` (default: ``program`` and ``name``,
+    the config file's); ``command`` (the command that resumes the store, without -o) goes
+    into ``run_command``."""
     from .provenance import attributes
 
     metrics = tuple(K.METRICS.values()) if metrics is None else metrics
     model = cfg.model.kind
     form = "full (6)-(7)" if model == "full" else f"averaged ({cfg.model.form})"
     version = software_version()
-    prov = attributes(invocation or f"sweep run {name}".strip())
+    prov = attributes(invocation or f"{program} {name}".strip())
     return {
         "title": f"Basin map of magnetic energy localization ({cfg.control.law}, {model} model)",
         "source": f"magpend-sweep {version}: JAX fixed-step RK4 with streamed metrics",
@@ -162,39 +266,47 @@ def template(
     metrics: tuple[K.Metric, ...] | None = None,
     command: str = "",
     invocation: str = "",
+    layout: Layout | None = None,
 ):
-    """template(cfg, grid, name="", metrics=None, command="", invocation="") -> lazy
-    xarray.Dataset of the
-    store.
+    """template(cfg, grid, name="", metrics=None, command="", invocation="", layout=None) ->
+    lazy xarray.Dataset of the store.
 
     Coordinates with their CF attributes (``config.dim_attrs``), one variable per metric
-    record (default kernels.METRICS) and ``done``, all filled lazily (nothing computed).
+    record (default kernels.METRICS), the layout's extra variables (``layout``: default
+    ``layout_for(cfg, metrics)``) and ``done``, all filled lazily (nothing computed).
 
     Raises
     ------
     ConfigError
-        A metric is named like a grid dimension or ``done``.
+        A variable is named like a grid dimension or ``done``.
     """
     import dask.array as da
     import xarray as xr
 
-    metrics = tuple(K.METRICS.values()) if metrics is None else metrics
+    layout = layout or layout_for(cfg, metrics)
     attrs = dim_attrs()
-    clash = [m.name for m in metrics if m.name in grid.coords or m.name == DONE]
+    clash = [v for v in layout.names if v in grid.coords or v == DONE]
     if clash:
-        raise ConfigError(f"metric names {clash} are taken by grid dimensions or {DONE!r}")
+        raise ConfigError(f"variable names {clash} are taken by grid dimensions or {DONE!r}")
     coords = {
         d: (d, v, {"units": attrs[d][0], "long_name": attrs[d][1]}) for d, v in grid.coords.items()
     }
     # what a not-computed chunk reads as: the declared fill value, else 0
-    fills = {m.name: m.fill_value if m.declare_fill else 0 for m in metrics} | {DONE: 0}
     data = {
-        v: (grid.dims, da.full(grid.shape, fills[v], dtype=dt, chunks=grid.chunks), dict(at))
-        for v, (dt, at) in variables(metrics).items()
+        v: (
+            grid.dims,
+            da.full(grid.shape, 0 if fill is None else fill, dtype=dt, chunks=grid.chunks),
+            at,
+        )
+        for v, (dt, at, fill) in layout.specs().items()
     }
-    return xr.Dataset(
-        data, coords=coords, attrs=global_attrs(cfg, name, metrics, command, invocation)
-    )
+    g_attrs = global_attrs(cfg, name, layout.metrics, command, invocation, layout.program)
+    g_attrs.update(layout.attrs)
+    if layout.extra:
+        g_attrs["extra_variables"] = list(layout.extra)
+    if layout.later:
+        g_attrs["later_variable"] = layout.later
+    return xr.Dataset(data, coords=coords, attrs=g_attrs)
 
 
 def write_template(
@@ -205,36 +317,77 @@ def write_template(
     metrics: tuple[K.Metric, ...] | None = None,
     command: str = "",
     invocation: str = "",
+    layout: Layout | None = None,
 ) -> None:
-    """write_template(folder, cfg, grid, name="", metrics=None, command="", invocation="")
-    -> None: the
-    template (metadata and coordinates, no chunk of data) into ``folder``.
+    """write_template(folder, cfg, grid, name="", metrics=None, command="", invocation="",
+    layout=None) -> None: the template (metadata and coordinates, no chunk of data) into
+    ``folder``.
 
-    A metric record with ``declare_fill`` gets its fill value as _FillValue and as the zarr
-    fill value (xarray then reads it, and every chunk not written yet, as missing: every
-    built-in metric does, so a half-done store never reads as success = 0 where nothing was
-    computed). ``done`` declares none: its 0 (not computed) is a value, the mask that tells
-    computed points from missing values.
+    A variable with a declared fill value (a metric record's ``declare_fill``, an extra
+    variable's fill) gets it as _FillValue and as the zarr fill value (xarray then reads it,
+    and every chunk not written yet, as missing: every built-in metric does, so a half-done
+    store never reads as success = 0 where nothing was computed). ``done`` declares none: its
+    0 (not computed) is a value, the mask that tells computed points from missing values.
     """
-    metrics = tuple(K.METRICS.values()) if metrics is None else metrics
-    ds = template(cfg, grid, name, metrics, command, invocation)
-    fill = {m.name: m.fill_value if m.declare_fill else None for m in metrics} | {DONE: None}
-    encoding: dict[str, dict[str, Any]] = {}
-    for v in variables(metrics):
-        enc: dict[str, Any] = {
-            "chunks": grid.chunks,
-            "compressors": _compressors(),
-            "chunk_key_encoding": FLAT_KEYS,
-        }
-        enc["_FillValue"] = fill[v]
-        if fill[v] is not None:  # a chunk not written yet reads as missing too
-            enc["fill_value"] = fill[v]
-        encoding[v] = enc
+    layout = layout or layout_for(cfg, metrics)
+    ds = template(cfg, grid, name, command=command, invocation=invocation, layout=layout)
+    encoding = encodings(layout.specs(), grid.chunks)
     with _quiet_zarr():
         ds.to_zarr(
             str(folder), mode="a", compute=False, encoding=encoding, zarr_format=3,
             consolidated=True,
         )  # fmt: skip
+
+
+def encodings(specs: Mapping[str, tuple[str, dict, Any]], chunks: tuple[int, ...]) -> dict:
+    """encodings(specs, chunks) -> the xarray zarr encoding of data variables {name: (dtype,
+    attributes, declared fill or None)}: the grid's chunks, Blosc and CRC32C, flat chunk
+    keys, the declared fill as _FillValue and zarr fill value."""
+    out: dict[str, dict[str, Any]] = {}
+    for v, (_, _, fill) in specs.items():
+        enc: dict[str, Any] = {
+            "chunks": tuple(chunks),
+            "compressors": _compressors(),
+            "chunk_key_encoding": FLAT_KEYS,
+            "_FillValue": fill,
+        }
+        if fill is not None:  # a chunk not written yet reads as missing too
+            enc["fill_value"] = fill
+        out[v] = enc
+    return out
+
+
+def add_variables(path: str | Path, grid: Grid, specs: Mapping[str, tuple[str, dict, Any]]) -> None:
+    """add_variables(path, grid, specs) -> None: create (or replace, as a whole) data
+    variables of the grid's dimensions and chunks in an existing store: their metadata only
+    (Blosc and CRC32C, flat chunk keys, declared fills, as ``write_template``), and the root's
+    consolidated metadata, fsynced. Call it holding the commit lock with a new epoch, then
+    commit their chunks with ``fencing.write_chunk_fenced``; a chunk not committed reads as
+    its fill value."""
+    import dask.array as da
+    import xarray as xr
+    import zarr
+
+    path = Path(path)
+    with _quiet_zarr():
+        root = zarr.open_group(str(path), mode="r+", zarr_format=3)
+        attrs = dict(root.attrs)
+        for name in specs:
+            if name in root:
+                del root[name]
+        data = {
+            v: (grid.dims, da.full(grid.shape, 0 if fill is None else fill, dtype=dt,
+                                   chunks=grid.chunks), dict(at))
+            for v, (dt, at, fill) in specs.items()
+        }  # fmt: skip
+        xr.Dataset(data, attrs=attrs).to_zarr(
+            str(path), mode="a", compute=False, encoding=encodings(specs, grid.chunks),
+            zarr_format=3, consolidated=True,
+        )  # fmt: skip
+    for v in specs:
+        fsync_tree(path / v)
+    fsync_file(path / "zarr.json")
+    fsync_dir(path)
 
 
 def temp_sibling(path: str | Path) -> Path:
@@ -271,6 +424,7 @@ def create_store(
     epoch: str | None = None,
     command: str = "",
     invocation: str = "",
+    layout: Layout | None = None,
 ) -> None:
     """create_store(path, cfg, grid, name="", metrics=None) -> None: write the template
     atomically.
@@ -283,7 +437,7 @@ def create_store(
     path = Path(path)
     tmp = temp_sibling(path)
     try:
-        write_template(tmp, cfg, grid, name, metrics, command, invocation)
+        write_template(tmp, cfg, grid, name, metrics, command, invocation, layout)
         if not (path / EPOCH_NAME).exists():
             write_epoch_file(path, epoch or uuid.uuid4().hex)
         install_template(tmp, path)
@@ -301,6 +455,7 @@ def create_new_store(
     metrics: tuple[K.Metric, ...] | None = None,
     command: str = "",
     invocation: str = "",
+    layout: Layout | None = None,
 ) -> StoreLock:
     """create_new_store(path, cfg, grid, name, epoch, metrics=None) -> the store's lock, held:
     create the store at an absent ``path`` atomically.
@@ -320,7 +475,7 @@ def create_new_store(
     try:
         lock.acquire()  # first: a folder whose lock is held is never taken for a stale one
         write_epoch_file(tmp, epoch)
-        write_template(tmp, cfg, grid, name, metrics, command, invocation)
+        write_template(tmp, cfg, grid, name, metrics, command, invocation, layout)
         fsync_tree(tmp)
         try:
             os.rename(tmp, path)
@@ -445,7 +600,9 @@ def inspect_store(path: str | Path) -> StoreInfo:
     shape = tuple(done.get("shape", ()))
     chunks = tuple(done.get("chunk_grid", {}).get("configuration", {}).get("chunk_shape", ()))
     dims = tuple(done.get("dimension_names", ()))
-    names = tuple(k for k in members if k not in dims)
+    names = tuple(
+        k for k in members if k not in dims and "/" not in k and k not in ANNOTATIONS
+    )  # the trust tools' annotations (ANNOTATIONS) are no part of the run's layout
     return StoreInfo(path, "sweep", attrs, shape, chunks, dims, names)
 
 
@@ -522,22 +679,32 @@ def write_chunk(
     metrics: dict[str, np.ndarray],
     epoch: str,
     records: tuple[K.Metric, ...] | None = None,
+    *,
+    extra: Mapping[str, np.ndarray] | None = None,
+    done: bool = True,
 ) -> None:
-    """write_chunk(path, grid, chunk, metrics, epoch, records=None) -> None: the chunk's block
-    of every metric variable, then its ``done`` block (1), fenced by ``epoch``.
+    """write_chunk(path, grid, chunk, metrics, epoch, records=None, *, extra=None, done=True)
+    -> None: the chunk's block of every metric variable and of the ``extra`` variables, then
+    its ``done`` block (1), fenced by ``epoch``.
 
     Staged and committed through ``sweep.fencing``: nothing is visible unless ``epoch`` still
     owns the store (StoreFenced otherwise), and then every file is whole and on disk before
     ``done`` says so. Checks first that the block is exactly one zarr chunk of every array (a
     misaligned write could race another task on a shared chunk file). ``records``: the metric
-    records (a sweep task's; default kernels.METRICS).
+    records (a sweep task's; default kernels.METRICS). ``extra``: blocks of further variables
+    (the chunk's shape); ``done=False`` commits without ``done``, the last of ``extra``
+    renamed last (a first pass whose chunk a later pass completes).
     """
     records = tuple(K.METRICS.values()) if records is None else records
-    values = encode_metrics(metrics, grid.chunk_shape(chunk), records)
-    values[DONE] = np.ones(grid.chunk_shape(chunk), np.uint8)
+    shape = grid.chunk_shape(chunk)
+    values = encode_metrics(metrics, shape, records)
+    values.update({k: np.asarray(v).reshape(shape) for k, v in (extra or {}).items()})
+    if done:
+        values[DONE] = np.ones(shape, np.uint8)
+    last = DONE if done else list(values)[-1]
     with _quiet_zarr():
         write_chunk_fenced(
-            path, grid.block_index(chunk), grid.region(chunk), values, epoch, last=DONE,
+            path, grid.block_index(chunk), grid.region(chunk), values, epoch, last=last,
             check=check_region,
         )  # fmt: skip
 

@@ -1,5 +1,6 @@
-"""`sweep status STORE [--verify]`: progress, fingerprint, model and law, metric summaries;
-with --verify every done chunk of every variable read and checked (exit 1 on damage)."""
+"""`sweep status STORE [--verify] [--entropy [--box N]]`: progress, fingerprint, model and law,
+metric summaries; with --verify every done chunk of every variable read and checked (exit 1
+on damage); with --entropy the basin entropy of every slice."""
 
 from __future__ import annotations
 
@@ -8,10 +9,29 @@ import argparse
 from . import Command, register_command
 
 
+def _box(text: str) -> int:
+    try:
+        value = int(text)
+    except ValueError:
+        raise argparse.ArgumentTypeError(f"{text!r} is not an integer; allowed N >= 2") from None
+    if value < 2:
+        raise argparse.ArgumentTypeError(f"{text!r}: a box needs N >= 2 cells per dimension")
+    return value
+
+
 def arguments(p: argparse.ArgumentParser) -> None:
     p.add_argument("store")
     p.add_argument(
         "--verify", action="store_true", help="read and check every done chunk; exit 1 on damage"
+    )
+    p.add_argument(
+        "--entropy",
+        action="store_true",
+        help="basin entropy, boundary basin entropy and uncertainty exponent of `success` per "
+        "slice over the last two dimensions (Daza et al. 2016)",
+    )
+    p.add_argument(
+        "--box", type=_box, default=5, help="cells per box and dimension for --entropy (5)"
     )
 
 
@@ -19,11 +39,18 @@ def handle(args: argparse.Namespace) -> int:
     if args.verify:
         from ..repair import cli_verify
 
-        return cli_verify(args)
-    from ..engine import status_text
+        code = cli_verify(args)
+    else:
+        from ..engine import status_text
 
-    print(status_text(args.store), end="")
-    return 0
+        print(status_text(args.store), end="")
+        code = 0
+    if args.entropy:
+        from ..entropy import entropy_table
+
+        print()
+        print(entropy_table(args.store, box=args.box), end="")
+    return code
 
 
 register_command(

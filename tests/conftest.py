@@ -1,5 +1,6 @@
 """Shared fixtures: the process setup of an entry point (kernels.configure_jax: float64 and
-the CPU's XLA flags) and the Table 2 parameter sets.
+the CPU's XLA flags), the Table 2 parameter sets and a two-worker LocalCluster client per
+test module.
 
 The sweep workers' persistent compilation cache goes to a temporary directory of this test
 session (shared by every sweep the tests start, removed at exit), never to the user's cache.
@@ -34,3 +35,16 @@ def small():
 @pytest.fixture(scope="session")
 def large():
     return K.model_params(K.PRESETS["large"], 1e-3)
+
+
+@pytest.fixture(scope="module")
+def client():
+    """A Client of a LocalCluster of 2 one-thread worker processes (one per test module)."""
+    from distributed import Client, LocalCluster
+
+    with (
+        LocalCluster(n_workers=2, threads_per_worker=1, processes=True,
+                     dashboard_address="127.0.0.1:0") as cluster,
+        Client(cluster) as c,
+    ):  # fmt: skip
+        yield c

@@ -48,18 +48,6 @@ chunk_points = 60
 
 
 @pytest.fixture(scope="module")
-def client():
-    from distributed import Client, LocalCluster
-
-    with (
-        LocalCluster(n_workers=2, threads_per_worker=1, processes=True,
-                     dashboard_address="127.0.0.1:0") as cluster,
-        Client(cluster) as c,
-    ):  # fmt: skip
-        yield c
-
-
-@pytest.fixture(scope="module")
 def work(tmp_path_factory) -> Path:
     d = tmp_path_factory.mktemp("mf")
     (d / "mf.toml").write_text(CONFIG)

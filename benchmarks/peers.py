@@ -906,10 +906,17 @@ def scipy_ivp(
     return PeerResult(labels, nfev // stages, None)
 
 
+#: the metrics of ``project_labels``: what the numba and numpy peers compute (the success label
+#: and the step of each trajectory's verdict), instead of every registered metric
+LABEL_METRICS = ("success", "t_stop")
+
 #: name -> (function, kind) of every peer; kind "fixed" peers share the project's time grid
 PEERS = {
     # the project's own loop at one RK step per loop iteration (before STEPS_PER_ITERATION = 2)
     "project_1step": (partial(project, steps_per_iteration=1), "fixed"),
+    # the project computing only what numba computes (like for like; `project` streams every
+    # registered metric, as `sweep run` does)
+    "project_labels": (partial(project, metrics=LABEL_METRICS), "fixed"),
     "jax_fused": (jax_fused, "fixed"),
     "jax_fused_ee": (partial(jax_fused, early_exit=True), "fixed"),
     "jax_fused_sqrt": (partial(jax_fused, q="sqrt"), "fixed"),

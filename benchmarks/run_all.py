@@ -51,6 +51,9 @@ import _harness as H
 
 HERE = H.HERE
 ROOT = H.ROOT
+#: 128-bit vectors (xmm, 2 float64 lanes per instruction, FMA kept): a proxy for the FP width
+#: of 128-bit units such as a first-generation Zen's (RESULTS L53), not such a CPU
+W128 = "--xla_cpu_prefer_vector_width=128"
 W256 = "--xla_cpu_prefer_vector_width=256"
 W512 = "--xla_cpu_prefer_vector_width=512"
 BEST = "best"  # a row's XLA flag: the hand-fused reference's best width on this CPU
@@ -59,9 +62,11 @@ BEST = "best"  # a row's XLA flag: the hand-fused reference's best width on this
 ROWS: dict[str, tuple[str, int | None, int | None, int, str]] = {
     "project": ("project", None, None, 2, ""),
     "project_1core": ("project", None, None, 1, ""),
+    "project_w128": ("project", None, None, 2, W128),
     "project_w256": ("project", None, None, 2, W256),
     "project_w512": ("project", None, None, 2, W512),
     "project_1step": ("project_1step", None, None, 2, ""),
+    "project_labels": ("project_labels", None, None, 2, ""),
     "jax_fused": ("jax_fused", None, None, 2, BEST),
     "jax_fused_1core": ("jax_fused", None, None, 1, BEST),
     "jax_fused_ee": ("jax_fused_ee", None, None, 2, BEST),

@@ -75,6 +75,17 @@ def test_fixed_step_peer_labels_match_project(case, margins, fixed_results, name
     _assert_labels(fixed_results[name].labels, labels, margins, HAIR_FIXED)
 
 
+def test_project_labels_row_computes_the_projects_labels_and_steps(case):
+    """The like-for-like row (only the metrics numba computes) gives the project's success
+    labels and step count exactly: dropping the other metrics changes no verdict."""
+    prob, y0, i0, metrics, labels = case
+    got = PB.PEERS["project_labels"][0](y0, i0, prob)
+    np.testing.assert_array_equal(got.labels, labels)
+    assert got.steps == int(np.round(metrics["t_stop"] / prob.dt).sum())
+    only = PB.project_metrics(y0, i0, prob, metrics=PB.LABEL_METRICS)
+    assert sorted(only) == sorted(PB.LABEL_METRICS)  # the other metrics were not computed
+
+
 def test_fixed_step_peers_stop_in_the_same_state(case, fixed_results):
     prob, y0, _, metrics, _ = case
     names = sorted(fixed_results)

@@ -78,7 +78,8 @@ MIN_WIDTH = 8
 #: fusion of a loop body as one kernel call, with a fixed cost per call that a 256-lane block
 #: pays once per step; with two steps per iteration XLA fuses the first step's carry updates
 #: into the second step's kernels (about 40 kernel calls per step become 28): 1.15 x faster
-#: on one core under the AVX2 limit, 1.11 x natively (benchmarks/RESULTS.md, notes on L43). A
+#: on one core of an AMD EPYC Zen 4 (avx512f) under the AVX2 limit, 1.11 x natively
+#: (benchmarks/RESULTS.md, notes on L43). A
 #: step past the segment's end is taken by no lane: a step with every lane inactive changes
 #: no value.
 STEPS_PER_ITERATION = 2

@@ -15,7 +15,7 @@ E = (|w1|^2 + |w2|^2)/2, P = (|w1|^2 - |w2|^2)/(2E), Delta = psi2 - psi1.
 
 Erratum of (17): the friction term of dP/dt is (4/pi)(Omega^4/E^2)(...), not Omega^2/E^2
 (zeta is in 1/s, lambda in rad^2, E in rad^2/s^2: only Omega^4 gives 1/s). The printed form is
-kept behind ``printed=True`` so that tests can show the difference.
+kept as ``epd_rhs_printed`` (the ``EPD_PRINTED`` model) so that tests can show the difference.
 Erratum of (20)-(21): the Bessel functions are I0 and I1 (not "n = 1, 2") at E/(2 b Omega^2);
 the undefined nu of the sentence after (21) is alpha; and the magnetic (i1 + i2) term of the
 P coefficient in (21) has the opposite sign to (20) (it comes from dDelta/dt exactly like the
@@ -33,12 +33,24 @@ from ._magnetic import bessel_gain
 from ._params import ModelParams
 from ._xla_math import divisor_sqrt
 
+__all__ = [
+    "LinearCoefficients",
+    "envelope_rhs",
+    "epd_rhs",
+    "epd_rhs_printed",
+    "fast_phase_rate",
+    "inphase_damping_threshold",
+    "linearized_coefficients",
+    "linearized_rhs",
+    "linearized_trajectory",
+]
+
 _FOUR_OVER_PI = 4.0 / jnp.pi
 
 
-def epd_rhs(t, y: Array, p: ModelParams, i1, i2, *, printed: bool = False, gain=bessel_gain):
-    """epd_rhs(t, y, p, i1, i2, *, printed=False) -> d(E, P, Delta)/dt of the averaged
-    model (17), corrected (see module docstring).
+def epd_rhs(t, y: Array, p: ModelParams, i1, i2, *, gain=bessel_gain) -> Array:
+    """epd_rhs(t, y, p, i1, i2) -> d(E, P, Delta)/dt of the averaged model (17), corrected
+    (see module docstring).
 
     lambda_1 = E (1 + P)/Omega^2, lambda_2 = E (1 - P)/Omega^2 (rad^2). Singular at P = +-1
     (sqrt(1 - P^2) -> 0).
@@ -52,8 +64,6 @@ def epd_rhs(t, y: Array, p: ModelParams, i1, i2, *, printed: bool = False, gain=
     p : ModelParams
     i1, i2 : float or array
         Coil currents, A.
-    printed : bool
-        Use the printed Omega^2/E^2 factor of the friction term of dP/dt (the erratum).
     gain : callable
         G(z) = e^-z [I0(z) - I1(z)] (default the fast ``bessel_gain``).
 
@@ -62,7 +72,19 @@ def epd_rhs(t, y: Array, p: ModelParams, i1, i2, *, printed: bool = False, gain=
     array, shape y.shape
         rad^2/s^3, 1/s, rad/s.
     """
+    return _epd_rhs(y, p, (i1, i2), gain, printed=False)
+
+
+def epd_rhs_printed(t, y: Array, p: ModelParams, i1, i2, *, gain=bessel_gain) -> Array:
+    """epd_rhs_printed(t, y, p, i1, i2) -> (17) as printed: ``epd_rhs`` with the printed
+    Omega^2/E^2 factor of the friction term of dP/dt (the erratum), for the tests that show
+    the difference."""
+    return _epd_rhs(y, p, (i1, i2), gain, printed=True)
+
+
+def _epd_rhs(y: Array, p: ModelParams, currents, gain, printed: bool) -> Array:
     E, P, Delta = y[0], y[1], y[2]
+    i1, i2 = currents
     W = p.Omega
     W2 = W * W
     lam1 = E * (1.0 + P) / W2
@@ -240,21 +262,24 @@ def linearized_coefficients(E, p: ModelParams, i1, i2, mode: str) -> LinearCoeff
     raise ValueError(f"mode must be 'antiphase' or 'inphase', got {mode!r}")
 
 
-def linearized_rhs(t, y: Array, E, p: ModelParams, i1, i2, mode: str) -> Array:
-    """linearized_rhs(t, y, E, p, i1, i2, mode) -> d(P, dP/dt)/dt of (20) or (21).
+def linearized_rhs(t, y: Array, c: LinearCoefficients) -> Array:
+    """linearized_rhs(t, y, c) -> d(P, dP/dt)/dt of (20) or (21):
+    P'' = forcing - damping P' - stiffness P.
 
     Parameters
     ----------
+    t : float or array
+        s (unused).
     y : array, shape (2, ...)
         P (unitless) and dP/dt (1/s).
-    E, p, i1, i2, mode
-        As for ``linearized_coefficients``.
+    c : LinearCoefficients
+        ``linearized_coefficients(E, p, i1, i2, mode)``.
 
     Returns
     -------
     array, shape y.shape
+        1/s, 1/s^2.
     """
-    c = linearized_coefficients(E, p, i1, i2, mode)
     P, dP = y[0], y[1]
     return jnp.stack([dP, c.forcing - c.damping * dP - c.stiffness * P])
 
@@ -270,8 +295,9 @@ def inphase_damping_threshold(p: ModelParams) -> Array:
     return (p.zeta1 + p.zeta2) / (2.0 * p.alpha * jnp.pi)
 
 
-def linearized_trajectory(t, E, i1, i2, p: ModelParams, mode: str, P0, dP0) -> Array:
-    """linearized_trajectory(t, E, i1, i2, p, mode, P0, dP0) -> P(t) of (20) or (21) (RK4).
+def linearized_trajectory(t, E, currents, p: ModelParams, mode: str, start) -> Array:
+    """linearized_trajectory(t, E, (i1, i2), p, mode, (P0, dP0)) -> P(t) of (20) or (21)
+    (RK4).
 
     The slow excitation E and the currents are given along the time grid (for example E(t)
     of a (17) solution and the currents of the law), so that (20)-(21) are integrated with
@@ -284,11 +310,11 @@ def linearized_trajectory(t, E, i1, i2, p: ModelParams, mode: str, P0, dP0) -> A
         Uniform times, s.
     E : array, shape (T,)
         rad^2/s^2.
-    i1, i2 : array, shape (T,)
-        Coil currents, A.
+    currents : tuple of two arrays, shape (T,)
+        Coil currents i1, i2, A.
     p : ModelParams
     mode : {"antiphase", "inphase"}
-    P0, dP0 : float
+    start : tuple of float
         P(t[0]) and dP/dt(t[0]) (1/s; the paper takes it from the second row of (17)).
 
     Returns
@@ -298,11 +324,12 @@ def linearized_trajectory(t, E, i1, i2, p: ModelParams, mode: str, P0, dP0) -> A
     """
     import jax
 
-    t, E, i1, i2 = (jnp.asarray(a) for a in (t, E, i1, i2))
+    t, E, i1, i2 = (jnp.asarray(a) for a in (t, E, *currents))
+    P0, dP0 = start
     h = t[1] - t[0]
 
     def rhs(y, e, a, b):
-        return linearized_rhs(0.0, y, e, p, a, b, mode)
+        return linearized_rhs(0.0, y, linearized_coefficients(e, p, a, b, mode))
 
     def step(y, k):
         e0, e1 = E[k], E[k + 1]

@@ -1,10 +1,10 @@
 """Control laws as records: coil currents (A) as pure functions of the observed state.
 
-A law is one pure function ``currents(t, E, P, Q, gains, params, **options) -> (i1, i2)``
-plus one ``ControlLaw`` record (its gains with units, defaults and valid ranges, and its
-static options), registered in ``LAWS``. The config schema ([control] keys, their ranges,
-which grid dimensions a law ignores), the store's coordinate attributes and the CLI help are
-built from the records. Built in:
+A law is one pure function ``currents(t, obs, gains, params, **options) -> (i1, i2)``
+(``obs`` an ``Observation``: E, P, Q) plus one ``ControlLaw`` record (its gains with units,
+defaults and valid ranges, and its static options), registered in ``LAWS``. The config
+schema ([control] keys, their ranges, which grid dimensions a law ignores), the store's
+coordinate attributes and the CLI help are built from the records. Built in:
 
 none: i1 = i2 = 0.   open_loop (19): c(t) = A + B sin^2(pi t / tk), coils "opposite"
 (i2 = -i1 = -c) or "first" (i1 = c, i2 = 0).   feedback (22): i1 = -i0 Q, i2 = +i0 Q.
@@ -20,7 +20,7 @@ from __future__ import annotations
 import math
 from collections.abc import Callable, Mapping
 from dataclasses import dataclass
-from typing import TYPE_CHECKING, Any
+from typing import TYPE_CHECKING, Any, NamedTuple
 
 import numpy as np
 
@@ -29,6 +29,21 @@ from ._registry import Registry
 
 if TYPE_CHECKING:
     from ._params import ArrayLike, ModelParams
+
+__all__ = [
+    "CONTROL_KEYS",
+    "I_MAX",
+    "LAWS",
+    "ControlLaw",
+    "Controller",
+    "Gain",
+    "Gains",
+    "Observation",
+    "Option",
+    "gain_specs",
+    "option_specs",
+    "register_law",
+]
 
 #: control gains by name: floats or arrays broadcastable to the batch, in a plain dict (a JAX
 #: pytree), e.g. ``Gains(i0=0.35, eta=0.2)``; each law's record says which names it reads
@@ -40,6 +55,14 @@ CONTROL_KEYS = ("law", "target")
 #: the gains dict's entry for the driver's current limit (A): with it, ``Controller.currents``
 #: clips the law's currents at +-i_max; without it, the law's currents are what it computes
 I_MAX = "i_max"
+
+
+class Observation(NamedTuple):
+    """What a control law sees: the observed descriptors, each of shape (B,) or ()."""
+
+    E: Any  # energy matrix trace (9), rad^2/s^2
+    P: Any  # energy share (13), unitless
+    Q: Any  # coherency (23), unitless
 
 
 @dataclass(frozen=True)
@@ -141,13 +164,13 @@ class ControlLaw:
     name : str
         The config's ``control.law`` value.
     currents : callable
-        ``currents(t, E, P, Q, gains, params, **options) -> (i1, i2)``: t in s (float or
-        array), E (rad^2/s^2), P, Q (unitless) the observed descriptors (9), (13), (23) of
-        shape (B,) or (); ``gains`` a dict with one entry per gain of the record; ``params``
-        the ``ModelParams`` of the rig; the options as keyword arguments. Returns the coil
-        currents in A (positive repels), broadcastable to E. Written for target pendulum 2;
-        ``Controller`` mirrors it for target 1. Must be traceable by JAX (no Python branches
-        on array values).
+        ``currents(t, obs, gains, params, **options) -> (i1, i2)``: t in s (float or
+        array); ``obs`` an ``Observation`` (E in rad^2/s^2, P, Q unitless: the observed
+        descriptors (9), (13), (23) of shape (B,) or ()); ``gains`` a dict with one entry
+        per gain of the record; ``params`` the ``ModelParams`` of the rig; the options as
+        keyword arguments. Returns the coil currents in A (positive repels), broadcastable
+        to E. Written for target pendulum 2; ``Controller`` mirrors it for target 1. Must be
+        traceable by JAX (no Python branches on array values).
     gains : tuple of Gain
         The gains it reads. A gain shared by several laws (i0) has one spec.
     options : tuple of Option
@@ -161,6 +184,10 @@ class ControlLaw:
         ``peak(gains) -> A``: the largest |current| the law can command with these gains,
         for any state and time (0-d or (B,), numpy); a current limit at or above it cannot
         bind and is dropped (``Controller.limit``). None: unknown, a limit is always applied.
+    off : tuple of (str, float)
+        Gain values at which the law commands no current at all: the free system, which
+        views put beside the controlled one (feedback: i0 = 0; open loop: A = B = 0). Empty
+        for a law that never commands a current, or whose free system no gain reaches.
     """
 
     name: str
@@ -170,6 +197,12 @@ class ControlLaw:
     description: str = ""
     formula: str = ""
     peak: Callable[[Mapping[str, Any]], Any] | None = None
+    off: tuple[tuple[str, float], ...] = ()
+
+    def __post_init__(self):
+        for name, _ in self.off:
+            if name not in self.gain_names:
+                raise ValueError(f"control law {self.name!r}: off names {name!r}, no gain of it")
 
     def gain(self, name: str) -> Gain | None:
         """The record's gain of that name, or None."""
@@ -367,15 +400,15 @@ class Controller:
                 del out[I_MAX]
         return out
 
-    def currents(self, t, E, P, Q, gains: Mapping[str, ArrayLike], params: ModelParams):
-        """currents(t, E, P, Q, gains, params) -> (i1, i2) for the observed state.
+    def currents(self, t, obs, gains: Mapping[str, ArrayLike], params: ModelParams):
+        """currents(t, obs, gains, params) -> (i1, i2) for the observed state.
 
         Parameters
         ----------
         t : float or array
             Time, s.
-        E, P, Q : array, shape (B,) or ()
-            Observed descriptors: rad^2/s^2, unitless, unitless.
+        obs : Observation or tuple (E, P, Q)
+            Observed descriptors, shape (B,) or (): rad^2/s^2, unitless, unitless.
         gains : mapping of str to float or array
             Every gain of the law (see ``gains_of``), 0-d or (B,); with ``i_max`` (A) the
             currents are clipped to +-i_max.
@@ -386,7 +419,7 @@ class Controller:
         tuple of array
             Coil currents in A, broadcastable to E; target 1 swaps the law's coils.
         """
-        i1, i2 = self.law.currents(t, E, P, Q, gains, params, **dict(self.options))
+        i1, i2 = self.law.currents(t, Observation(*obs), gains, params, **dict(self.options))
         if self.target == 1:
             i1, i2 = i2, i1
         if I_MAX in gains:  # the driver's limit, a runtime value (``limit``)
@@ -398,25 +431,25 @@ class Controller:
 # -- the built-in laws ---------------------------------------------------------------------
 
 
-def _none(t, E, P, Q, gains, params):
-    zero = jnp.zeros_like(E)
+def _none(t, obs, gains, params):
+    zero = jnp.zeros_like(obs.E)
     return zero, zero
 
 
-def _open_loop(t, E, P, Q, gains, params, *, coils="opposite"):
-    zero = jnp.zeros_like(E)
+def _open_loop(t, obs, gains, params, *, coils="opposite"):
+    zero = jnp.zeros_like(obs.E)
     c = gains["A"] + gains["B"] * jnp.sin(jnp.pi * t / gains["tk"]) ** 2 + zero  # (19)
     return (c, -c) if coils == "opposite" else (c, zero)
 
 
-def _feedback(t, E, P, Q, gains, params):
+def _feedback(t, obs, gains, params):
     gain = gains["i0"]
-    return -gain * Q, gain * Q  # (22)
+    return -gain * obs.Q, gain * obs.Q  # (22)
 
 
-def _feedback_decay(t, E, P, Q, gains, params):
-    gain = gains["i0"] * (1.0 - jnp.exp(-gains["eta"] * E))
-    return -gain * Q, gain * Q  # (24)
+def _feedback_decay(t, obs, gains, params):
+    gain = gains["i0"] * (1.0 - jnp.exp(-gains["eta"] * obs.E))
+    return -gain * obs.Q, gain * obs.Q  # (24)
 
 
 I0 = Gain("i0", "A", "feedback current amplitude i0, eqs. (22)/(24)", 0.35, ge=0.0)
@@ -463,6 +496,7 @@ register_law(
         r"i_1 = c(t), \quad i_2 = \begin{cases} -c(t) & \text{coils = opposite} \\ "
         r"0 & \text{coils = first} \end{cases}",
         peak=_open_loop_peak,
+        off=(("A", 0.0), ("B", 0.0)),
     )
 )
 register_law(
@@ -473,6 +507,7 @@ register_law(
         description="(22): i1 = -i0 Q, i2 = i0 Q",
         formula=r"i_1 = -i_0\, Q, \qquad i_2 = +i_0\, Q, \qquad Q = \cos\Delta \quad (23)",
         peak=_feedback_peak,
+        off=(("i0", 0.0),),
     )
 )
 register_law(
@@ -484,5 +519,6 @@ register_law(
         formula=r"i_1 = -i_0 \left(1 - e^{-\eta E}\right) Q, \qquad "
         r"i_2 = +i_0 \left(1 - e^{-\eta E}\right) Q",
         peak=_feedback_peak,
+        off=(("i0", 0.0),),
     )
 )

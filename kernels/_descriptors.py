@@ -13,6 +13,21 @@ from jax import Array
 
 from ._xla_math import divisor_sqrt
 
+__all__ = [
+    "MODES",
+    "EnergyMatrix",
+    "energy_matrix",
+    "envelope_from_epd",
+    "envelope_from_state",
+    "epd_from_envelope",
+    "epq_from_energy_matrix",
+    "epq_from_envelope",
+    "epq_from_state",
+    "mode_name",
+    "phase_shift",
+    "state_from_epd",
+]
+
 
 class EnergyMatrix(NamedTuple):
     """The energy matrix (9): its entries E11, E12, E22 in rad^2/s^2, arrays of one shape."""

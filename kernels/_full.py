@@ -15,6 +15,8 @@ from ._names import FRICTION_SMOOTHINGS
 from ._params import ModelParams
 from ._xla_math import divisor_sqrt, exp_nonpositive
 
+__all__ = ["full_forces", "full_rhs", "smooth_sgn"]
+
 
 def smooth_sgn(v: Array, eps, smoothing: str = "tanh") -> Array:
     """smooth_sgn(v, eps, smoothing="tanh") -> the smooth sign that replaces sgn in (7).

@@ -11,6 +11,8 @@ from jax.scipy.special import i0e, i1e
 
 from ._xla_math import exp_nonpositive
 
+__all__ = ["bessel_gain", "bessel_gain_reference", "magnetic_potential", "magnetic_torque"]
+
 
 def magnetic_potential(phi: Array, a: Array | float, b: Array | float) -> Array:
     """magnetic_potential(phi, a, b) -> U_mag(phi) = a [1 - exp(-phi^2 / b)], eq. (2).

@@ -32,6 +32,8 @@ from ._registry import Registry
 if TYPE_CHECKING:
     from ._params import ModelParams
 
+__all__ = ["METRICS", "Metric", "Outcome", "Step", "cf_attrs", "register_metric"]
+
 
 class Step(NamedTuple):
     """What a metric's ``init``/``update`` sees of one step; arrays of shape (B,) unless noted

@@ -20,22 +20,35 @@ from __future__ import annotations
 from collections.abc import Callable
 from dataclasses import dataclass, replace
 
-import jax.numpy as jnp
-from jax import Array
-
-from ._averaged import envelope_rhs, envelope_rhs_rows, epd_rhs, fast_phase_rate
-from ._descriptors import (
-    envelope_from_epd,
-    envelope_from_state,
-    epd_from_envelope,
-    epq_from_envelope,
-    epq_from_state,
-    phase_shift,
-    state_from_epd,
-)
-from ._full import full_rhs
+from ._control import Option
+from ._lazy import LazyModule, jnp
 from ._names import FRICTION_SMOOTHINGS
+from ._registry import Registry
 
+# the record module imports without JAX (the config lists the registered models); the
+# functions reach the JAX modules on first use, inside traced code
+_averaged = LazyModule("kernels._averaged")
+_descriptors = LazyModule("kernels._descriptors")
+_full = LazyModule("kernels._full")
+
+__all__ = [
+    "ANGLES",
+    "ENVELOPE",
+    "EPD",
+    "EPD_PRINTED",
+    "FULL",
+    "FULL_ALGEBRAIC",
+    "MODELS",
+    "STEP_KEYS",
+    "Model",
+    "forms_of",
+    "full_model",
+    "model_kinds",
+    "register_model",
+]
+
+#: the [integrator] keys a model's step can be
+STEP_KEYS = ("dt", "averaged_dt")
 #: the pendulum angles and velocities every model reports in a time series
 ANGLES = ("phi1", "v1", "phi2", "v2")
 
@@ -81,6 +94,21 @@ class Model:
         ``from_epd_as(E, P, Delta, p_plant, p_obs) -> y0``: the plant's state when the
         experimenter sets the angles and velocities that (15) of the rig p_obs gives.
         None: ``from_epd(E, P, Delta, p_obs)`` (``from_epd_by``).
+    kind : str
+        The config's ``model.kind`` that selects this form ("full", "averaged"; default the
+        name). Several forms of one kind are told apart by the kind's ``form`` option
+        (``model.averaged_form``).
+    step : str
+        The [integrator] key of the step this form takes: "dt" (resolves the carrier
+        oscillation) or "averaged_dt" (the slow flow).
+    label : str
+        How titles and store attributes name it, with the paper's equations.
+    options : tuple of kernels.Option
+        Static choices of the form ([model] keys, e.g. the full model's
+        ``friction_smoothing``); ``bind(**options)`` returns the form they select.
+    variants : callable, optional
+        ``variants(**options) -> Model``: the form of those option values (default: this
+        one, whatever they are).
     """
 
     name: str
@@ -95,11 +123,38 @@ class Model:
     rhs_rows: Callable | None = None
     observe_as: Callable | None = None
     from_epd_as: Callable | None = None
+    kind: str = ""
+    step: str = "dt"
+    label: str = ""
+    options: tuple[Option, ...] = ()
+    variants: Callable[..., Model] | None = None
 
     def __post_init__(self):
         for field in ("from_epd", "from_angles", "series"):
             if getattr(self, field) is None:
                 object.__setattr__(self, field, _missing(self.name, field))
+        if not self.kind:
+            object.__setattr__(self, "kind", self.name)
+        if not self.label:
+            object.__setattr__(self, "label", f"{self.name} model")
+        if self.step not in STEP_KEYS:
+            raise ValueError(f"model {self.name}: step {self.step!r} must be one of {STEP_KEYS}")
+
+    def bind(self, **options: str) -> Model:
+        """bind(**options) -> the form these option values select (unknown names and values
+        are ValueError naming the allowed ones); options this form lacks are ignored only
+        when they hold their default."""
+        mine = {o.name: o for o in self.options}
+        for name, value in options.items():
+            option = mine.get(name)
+            if option is None:
+                continue
+            if value not in option.choices:
+                raise ValueError(
+                    f"model {self.name}: {name} = {value!r}; allowed: {', '.join(option.choices)}"
+                )
+        chosen = {n: options.get(n, o.default) for n, o in mine.items()}
+        return self.variants(**chosen) if self.variants is not None else self
 
     def observe_by(self, y, p, p_obs):
         """observe_by(y, p, p_obs) -> (E, P, Q) an observer assuming the rig p_obs reads from
@@ -115,6 +170,10 @@ class Model:
         if self.from_epd_as is not None:
             return self.from_epd_as(E, P, Delta, p, p_obs)
         return self.from_epd(E, P, Delta, p_obs)
+
+    @property
+    def option_names(self) -> tuple[str, ...]:
+        return tuple(o.name for o in self.options)
 
     @property
     def n_state(self) -> int:
@@ -133,7 +192,7 @@ def _missing(name: str, field: str) -> Callable:
     return f
 
 
-def _angles(state, Delta) -> dict[str, Array]:
+def _angles(state, Delta) -> dict:
     return {**dict(zip(ANGLES, state, strict=True)), "Delta": Delta}
 
 
@@ -145,7 +204,7 @@ def _full_amplitude(y, p):
 
 
 def _full_series(t, y, p, i1, i2):
-    return _angles(y, phase_shift(y, p.Omega))
+    return _angles(y, _descriptors.phase_shift(y, p.Omega))
 
 
 # -- averaged model in complex envelopes ---------------------------------------------------
@@ -162,7 +221,7 @@ def _envelope_series(t, w, p, i1, i2):
     z1 = (w[0] + 1j * w[1]) * rot
     z2 = (w[2] + 1j * w[3]) * rot
     state = jnp.stack([z1.real / W, z1.imag, z2.real / W, z2.imag])
-    return _angles(state, phase_shift(state, W))
+    return _angles(state, _descriptors.phase_shift(state, W))
 
 
 def _observer_factor(p, p_obs):
@@ -175,14 +234,14 @@ def _observer_factor(p, p_obs):
 
 
 def _envelope_observe_as(w, p, p_obs):
-    E, P, Q = epq_from_envelope(w)
+    E, P, Q = _descriptors.epq_from_envelope(w)
     return E * _observer_factor(p, p_obs), P, Q
 
 
 def _envelope_from_epd_as(E, P, Delta, p, p_obs):
     """The experimenter sets phi_j = Re w_j / Omega_obs, v_j = Im w_j at t = 0; the plant's
     envelope is then Omega phi_j + i v_j: the real parts scale by Omega / Omega_obs."""
-    w = envelope_from_epd(E, P, Delta)
+    w = _descriptors.envelope_from_epd(E, P, Delta)
     s = jnp.where(p.Omega == p_obs.Omega, 1.0, p.Omega / p_obs.Omega)
     return jnp.stack([w[0] * s, w[1], w[2] * s, w[3]])
 
@@ -199,7 +258,7 @@ def _epd_amplitude(y, p):
 
 
 def _epd_printed_rhs(t, y, p, i1, i2):
-    return epd_rhs(t, y, p, i1, i2, printed=True)
+    return _averaged.epd_rhs_printed(t, y, p, i1, i2)
 
 
 def _epd_from_epd(E, P, Delta, p):
@@ -207,7 +266,7 @@ def _epd_from_epd(E, P, Delta, p):
 
 
 def _epd_from_angles(x, p):
-    return jnp.stack(epd_from_envelope(envelope_from_state(x, p.Omega)))
+    return jnp.stack(_descriptors.epd_from_envelope(_descriptors.envelope_from_state(x, p.Omega)))
 
 
 def _epd_observe_as(y, p, p_obs):
@@ -237,27 +296,57 @@ def _epd_from_epd_as(E, P, Delta, p, p_obs):
 
 def _epd_series(t, y, p, i1, i2):
     """The map (15) with the fast phase delta integrated from (18) by the trapezoid rule."""
-    rate = fast_phase_rate(y, p, i1)
+    rate = _averaged.fast_phase_rate(y, p, i1)
     steps = 0.5 * (rate[1:] + rate[:-1]) * jnp.diff(t)
     delta = jnp.concatenate([jnp.zeros(1, t.dtype), jnp.cumsum(steps)])
-    state = state_from_epd(y[0], y[1], y[2], delta, p.Omega)
+    state = _descriptors.state_from_epd(y[0], y[1], y[2], delta, p.Omega)
     return _angles(state, jnp.mod(y[2], 2.0 * jnp.pi))
+
+
+def _full_rhs(t, y, p, i1, i2):
+    return _full.full_rhs(t, y, p, i1, i2)
+
+
+def _full_observe(y, p):
+    return _descriptors.epq_from_state(y, p.Omega)
+
+
+def _full_from_epd(E, P, Delta, p):
+    return _descriptors.state_from_epd(E, P, Delta, 0.0, p.Omega)
+
+
+def _full_from_angles(x, p):
+    return x
+
+
+def _full_variants(friction_smoothing):
+    return full_model(friction_smoothing)
 
 
 FULL = Model(
     "full",
     ANGLES,
-    full_rhs,
-    lambda y, p: epq_from_state(y, p.Omega),
+    _full_rhs,
+    _full_observe,
     _full_amplitude,
-    from_epd=lambda E, P, Delta, p: state_from_epd(E, P, Delta, 0.0, p.Omega),
-    from_angles=lambda x, p: x,
+    from_epd=_full_from_epd,
+    from_angles=_full_from_angles,
     series=_full_series,
+    label="full (6)-(7)",
+    options=(
+        Option(
+            "friction_smoothing",
+            FRICTION_SMOOTHINGS,
+            FRICTION_SMOOTHINGS[0],
+            "the smooth sign of the friction (7): tanh(v / eps) or v / sqrt(v^2 + eps^2)",
+        ),
+    ),
+    variants=_full_variants,
 )
 
 
 def _full_rhs_algebraic(t, y, p, i1, i2):
-    return full_rhs(t, y, p, i1, i2, smoothing="algebraic")
+    return _full.full_rhs(t, y, p, i1, i2, smoothing="algebraic")
 
 
 #: the full model with the algebraic smooth sign v / sqrt(v^2 + eps^2) (``full_model``)
@@ -289,23 +378,50 @@ def full_model(smoothing: str = "tanh") -> Model:
     return FULL if smoothing == "tanh" else FULL_ALGEBRAIC
 
 
+def _envelope_observe(w, p):
+    return _descriptors.epq_from_envelope(w)
+
+
+def _envelope_from_epd(E, P, Delta, p):
+    return _descriptors.envelope_from_epd(E, P, Delta)
+
+
+def _envelope_from_angles(x, p):
+    return _descriptors.envelope_from_state(x, p.Omega)
+
+
+def _envelope_rhs(t, w, p, i1, i2):
+    return _averaged.envelope_rhs(t, w, p, i1, i2)
+
+
+def _envelope_rhs_rows(t, w, p, i1, i2):
+    return _averaged.envelope_rhs_rows(t, w, p, i1, i2)
+
+
+def _epd_rhs(t, y, p, i1, i2):
+    return _averaged.epd_rhs(t, y, p, i1, i2)
+
+
 ENVELOPE = Model(
     "envelope",
     ("w1_re", "w1_im", "w2_re", "w2_im"),
-    envelope_rhs,
-    lambda w, p: epq_from_envelope(w),
+    _envelope_rhs,
+    _envelope_observe,
     _envelope_amplitude,
-    from_epd=lambda E, P, Delta, p: envelope_from_epd(E, P, Delta),
-    from_angles=lambda x, p: envelope_from_state(x, p.Omega),
+    from_epd=_envelope_from_epd,
+    from_angles=_envelope_from_angles,
     series=_envelope_series,
-    rhs_rows=envelope_rhs_rows,
+    rhs_rows=_envelope_rhs_rows,
     observe_as=_envelope_observe_as,
     from_epd_as=_envelope_from_epd_as,
+    kind="averaged",
+    step="averaged_dt",
+    label="averaged (envelope)",
 )
 EPD = Model(
     "epd",
     ("E", "P", "Delta"),
-    epd_rhs,
+    _epd_rhs,
     _epd_observe,
     _epd_amplitude,
     from_epd=_epd_from_epd,
@@ -314,9 +430,46 @@ EPD = Model(
     singular=True,
     observe_as=_epd_observe_as,
     from_epd_as=_epd_from_epd_as,
+    kind="averaged",
+    step="averaged_dt",
+    label="averaged (epd)",
 )
-#: (17) exactly as printed (with the Omega^2/E^2 erratum); for tests and comparisons only.
-EPD_PRINTED = replace(EPD, name="epd_printed", rhs=_epd_printed_rhs)
+#: (17) exactly as printed (with the Omega^2/E^2 erratum); for tests and comparisons only:
+#: not registered (no config selects it)
+EPD_PRINTED = replace(
+    EPD, name="epd_printed", rhs=_epd_printed_rhs, label="averaged (17) as printed"
+)
 
-#: every model form by name
-MODELS: dict[str, Model] = {m.name: m for m in (FULL, ENVELOPE, EPD, EPD_PRINTED)}
+
+def _check_model(model: Model, others: Registry[Model]) -> None:
+    """A form joins the registry if its options do not clash with those of its kind."""
+    for other in others.values():
+        if other.kind == model.kind and other.step != model.step:
+            raise ValueError(
+                f"model {model.name}: kind {model.kind!r} steps with {other.step!r} in "
+                f"{other.name!r}; the forms of one kind share their step"
+            )
+
+
+#: every model form by name (the config's model.kind and averaged_form choices)
+MODELS: Registry[Model] = Registry("model", _check_model)
+
+
+def register_model(model: Model, *, replace: bool = False) -> Model:
+    """register_model(model, *, replace=False) -> model: ``model.kind = model.kind`` (and, for
+    a kind of several forms, its form option) selects it in a config."""
+    return MODELS.register(model, replace=replace)
+
+
+def model_kinds() -> tuple[str, ...]:
+    """The registered model kinds, in registration order."""
+    return tuple(dict.fromkeys(m.kind for m in MODELS.values()))
+
+
+def forms_of(kind: str) -> tuple[str, ...]:
+    """The names of the registered forms of ``kind``."""
+    return tuple(m.name for m in MODELS.values() if m.kind == kind)
+
+
+for _model in (FULL, ENVELOPE, EPD):
+    register_model(_model)

@@ -5,6 +5,8 @@ from __future__ import annotations
 
 from enum import IntEnum
 
+__all__ = ["FRICTION_SMOOTHINGS", "STATUS_MEANINGS", "Status"]
+
 
 class Status(IntEnum):
     """Per-trajectory status codes (the ``status`` metric)."""

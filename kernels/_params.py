@@ -15,6 +15,8 @@ from jax import Array
 
 from ._rig import RigParams  # Table 2 and the record live there, JAX-free
 
+__all__ = ["ModelParams", "model_params"]
+
 ArrayLike = Array | float
 
 

@@ -15,6 +15,16 @@ from __future__ import annotations
 
 from typing import Any, NamedTuple
 
+__all__ = [
+    "STREAM_NOISE",
+    "STREAM_RIG",
+    "NoiseKey",
+    "normal_pair",
+    "philox4x32",
+    "seed_words",
+    "uniform53",
+]
+
 #: Philox multipliers and Weyl key increments (Random123 philox.h)
 M0, M1 = 0xD2511F53, 0xCD9E8D57
 W0, W1 = 0x9E3779B9, 0xBB67AE85
@@ -45,15 +55,15 @@ def seed_words(seed: int) -> tuple[int, int]:
     return int(seed) & _MASK, (int(seed) >> 32) & _MASK
 
 
-def philox4x32(c0, c1, c2, c3, k0, k1, xp, rounds: int = 10):
-    """philox4x32(c0, c1, c2, c3, k0, k1, xp) -> (x0, x1, x2, x3): Philox4x32-10.
+def philox4x32(counter, key, xp, rounds: int = 10):
+    """philox4x32((c0, c1, c2, c3), (k0, k1), xp) -> (x0, x1, x2, x3): Philox4x32-10.
 
     Parameters
     ----------
-    c0, c1, c2, c3 : uint32 arrays (broadcastable) or ints
-        The counter words.
-    k0, k1 : uint32 arrays or ints
-        The key words.
+    counter : tuple of four uint32 arrays (broadcastable) or ints
+        The counter words c0, c1, c2, c3.
+    key : tuple of two uint32 arrays or ints
+        The key words k0, k1.
     xp : module
         numpy or jax.numpy (the same bits either way).
     rounds : int
@@ -64,9 +74,8 @@ def philox4x32(c0, c1, c2, c3, k0, k1, xp, rounds: int = 10):
     tuple of four uint32 arrays
     """
     u32, u64 = xp.uint32, xp.uint64
-    c0, c1, c2, c3 = (xp.asarray(c, dtype=u32) for c in (c0, c1, c2, c3))
-    k0 = xp.asarray(k0, dtype=u64)
-    k1 = xp.asarray(k1, dtype=u64)
+    c0, c1, c2, c3 = (xp.asarray(c, dtype=u32) for c in counter)
+    k0, k1 = (xp.asarray(k, dtype=u64) for k in key)
     m0, m1 = xp.asarray(M0, dtype=u64), xp.asarray(M1, dtype=u64)
     mask = xp.asarray(_MASK, dtype=u64)
     shift = xp.asarray(32, dtype=u64)

@@ -29,6 +29,24 @@ from jax import Array
 from ._averaged import epd_rhs
 from ._params import ModelParams
 
+__all__ = [
+    "StationaryPoint",
+    "classify_jacobian",
+    "conservative",
+    "count_change_current",
+    "count_change_energy",
+    "frozen_flow",
+    "portrait_field",
+    "stability_change_energy",
+    "stationary_points",
+]
+
+#: |P| at and beyond which the (E, P, Delta) form is singular: a localized state, where a
+#: stationary point is left out and the frozen-E flow stops (Thresholds.p_singular's default)
+P_MAX = 0.999
+#: a Newton iterate is a root when both rows of the field are below this (rad/s, 1/s)
+ROOT_TOL = 1e-10
+
 #: stationary point types
 CENTRE, SADDLE, FOCUS, NODE, DEGENERATE = "centre", "saddle", "focus", "node", "degenerate"
 
@@ -169,9 +187,8 @@ def stationary_points(
     i1: float,
     i2: float,
     *,
-    p_max: float = 0.999,
+    p_max: float = P_MAX,
     seeds: tuple[int, int] = (36, 31),
-    tol: float = 1e-10,
 ) -> tuple[StationaryPoint, ...]:
     """stationary_points(E, p, i1, i2, *, p_max=0.999) -> the stationary points of (17) at
     frozen E and constant currents, in the (Delta, P) plane.
@@ -188,9 +205,8 @@ def stationary_points(
         Points with |P| >= p_max are the singular boundary (localized state) and left out.
     seeds : tuple of int
         Newton starts: seeds[0] phases over [-pi, pi) times seeds[1] values of u = artanh P
-        over [-artanh p_max, artanh p_max].
-    tol : float
-        A root is accepted when both rows of the field are below tol (rad/s, 1/s).
+        over [-artanh p_max, artanh p_max]. A root is accepted when both rows of the field
+        are below ROOT_TOL.
 
     Returns
     -------
@@ -202,7 +218,7 @@ def stationary_points(
     U = np.linspace(-umax, umax, seeds[1])
     x0 = np.stack(np.meshgrid(D, U, indexing="ij"), -1).reshape(-1, 2)
     x, f, jac = (np.asarray(a) for a in _newton(jnp.asarray(x0), E, p, i1, i2))
-    ok = np.all(np.isfinite(f), axis=1) & np.all(np.abs(f) < tol, axis=1)
+    ok = np.all(np.isfinite(f), axis=1) & np.all(np.abs(f) < ROOT_TOL, axis=1)
     ok &= np.abs(x[:, 1]) < p_max
     found: list[StationaryPoint] = []
     for (d, P), J in zip(x[ok], jac[ok], strict=True):
@@ -222,7 +238,10 @@ def _same(d: float, P: float, q: StationaryPoint, atol: float = 1e-6) -> bool:
 
 
 @partial(jax.jit, static_argnames=("n_steps",))
-def _flow(D0, P0, E, p, i1, i2, dt, p_max, n_steps: int):
+def _flow(x0, E, p, currents, dt, n_steps: int):
+    D0, P0 = x0
+    i1, i2 = currents
+
     def rhs(x):
         dD, dP = portrait_field(x[0], x[1], E, p, i1, i2)
         return jnp.stack([dD, dP])
@@ -238,42 +257,40 @@ def _flow(D0, P0, E, p, i1, i2, dt, p_max, n_steps: int):
         x = jnp.where(ok, new, x)
         lo = jnp.minimum(lo, x[1])
         hi = jnp.maximum(hi, x[1])
-        live = ok & (jnp.abs(x[1]) < p_max)
+        live = ok & (jnp.abs(x[1]) < P_MAX)
         return x, lo, hi, live
 
     x = jnp.stack([D0, P0])
-    live = jnp.abs(P0) < p_max
+    live = jnp.abs(P0) < P_MAX
     x, lo, hi, _ = jax.lax.fori_loop(0, n_steps, body, (x, P0, P0, live))
     return x[0], x[1], lo, hi
 
 
 def frozen_flow(
-    Delta0,
-    P0,
+    start: tuple,
     E: float,
     p: ModelParams,
-    i1: float,
-    i2: float,
+    currents: tuple[float, float],
     *,
     t_end: float,
     dt: float = 0.01,
-    p_max: float = 0.999,
 ) -> dict[str, np.ndarray]:
-    """frozen_flow(Delta0, P0, E, p, i1, i2, *, t_end, dt=0.01, p_max=0.999) -> where the
-    frozen-E flow of (17) takes each start (RK4, fixed step).
+    """frozen_flow((Delta0, P0), E, p, (i1, i2), *, t_end, dt=0.01) -> where the frozen-E
+    flow of (17) takes each start (RK4, fixed step).
 
-    A start stops where |P| reaches p_max (the singular boundary, a localized state) or its
+    A start stops where |P| reaches P_MAX (the singular boundary, a localized state) or its
     state turns non-finite.
 
     Parameters
     ----------
-    Delta0, P0 : array, shape (B,)
-        Starts, rad and unitless.
-    E, p, i1, i2
+    start : tuple of two arrays, shape (B,)
+        The starts Delta0 (rad) and P0 (unitless).
+    E, p
         As for ``stationary_points``.
+    currents : tuple of float
+        Constant coil currents i1, i2, A.
     t_end, dt : float
         Horizon and step, s.
-    p_max : float
 
     Returns
     -------
@@ -282,14 +299,14 @@ def frozen_flow(
         extremes of P along the way.
     """
     n = max(1, round(t_end / dt))
-    D0 = jnp.asarray(Delta0, jnp.float64)
-    P0 = jnp.asarray(P0, jnp.float64)
-    out = _flow(D0, P0, E, p, i1, i2, dt, p_max, n)
+    x0 = tuple(jnp.asarray(v, jnp.float64) for v in start)
+    out = _flow(x0, E, p, currents, dt, n)
     return dict(zip(("Delta", "P", "P_min", "P_max"), (np.asarray(v) for v in out), strict=True))
 
 
-def _bisect(pred, lo: float, hi: float, tol: float) -> float:
-    """The point in [lo, hi] where pred changes from pred(lo) (to within tol)."""
+def _bisect(pred, bracket: tuple[float, float], tol: float) -> float:
+    """The point in bracket = [lo, hi] where pred changes from pred(lo) (to within tol)."""
+    lo, hi = bracket
     at_lo = pred(lo)
     if pred(hi) == at_lo:
         raise ValueError(f"no change between {lo:g} and {hi:g}: bracket the change")
@@ -306,14 +323,13 @@ def count_change_current(
     E: float,
     p: ModelParams,
     direction: tuple[float, float],
-    lo: float,
-    hi: float,
+    bracket: tuple[float, float],
     *,
     tol: float = 1e-4,
-    p_max: float = 0.999,
+    p_max: float = P_MAX,
 ) -> float:
-    """count_change_current(E, p, direction, lo, hi, *, tol=1e-4) -> the current amplitude s
-    in [lo, hi] where the number of stationary points at (i1, i2) = s * direction changes
+    """count_change_current(E, p, direction, (lo, hi), *, tol=1e-4) -> the current amplitude
+    s in [lo, hi] where the number of stationary points at (i1, i2) = s * direction changes
     (bisection; one change in the bracket), A.
 
     Raises
@@ -325,20 +341,19 @@ def count_change_current(
     def count(s: float) -> int:
         return len(stationary_points(E, p, s * direction[0], s * direction[1], p_max=p_max))
 
-    return _bisect(count, lo, hi, tol)
+    return _bisect(count, bracket, tol)
 
 
 def count_change_energy(
     p: ModelParams,
     i1: float,
     i2: float,
-    lo: float,
-    hi: float,
+    bracket: tuple[float, float],
     *,
     tol: float = 1e-3,
-    p_max: float = 0.999,
+    p_max: float = P_MAX,
 ) -> float:
-    """count_change_energy(p, i1, i2, lo, hi, *, tol=1e-3) -> the frozen E in [lo, hi] where
+    """count_change_energy(p, i1, i2, (lo, hi), *, tol=1e-3) -> the frozen E in [lo, hi] where
     the number of stationary points changes (bisection; one change in the bracket), e.g.
     the inphase point splitting into a saddle and two local modes, rad^2/s^2.
 
@@ -347,7 +362,7 @@ def count_change_energy(
     ValueError
         The count is the same at lo and hi.
     """
-    return _bisect(lambda E: len(stationary_points(E, p, i1, i2, p_max=p_max)), lo, hi, tol)
+    return _bisect(lambda E: len(stationary_points(E, p, i1, i2, p_max=p_max)), bracket, tol)
 
 
 def stability_change_energy(
@@ -355,12 +370,11 @@ def stability_change_energy(
     i1: float,
     i2: float,
     near: tuple[float, float],
-    lo: float,
-    hi: float,
+    bracket: tuple[float, float],
     *,
     tol: float = 1e-3,
 ) -> float:
-    """stability_change_energy(p, i1, i2, near, lo, hi, *, tol=1e-3) -> the frozen E in
+    """stability_change_energy(p, i1, i2, near, (lo, hi), *, tol=1e-3) -> the frozen E in
     [lo, hi] where the stationary point nearest to ``near`` = (Delta, P) changes its
     stability (e.g. the inphase focus from unstable to stable), rad^2/s^2.
 
@@ -375,7 +389,7 @@ def stability_change_energy(
         q = min(pts, key=lambda q: _distance(q, near))
         return q.stability
 
-    return _bisect(stability, lo, hi, tol)
+    return _bisect(stability, bracket, tol)
 
 
 def _distance(q: StationaryPoint, near: tuple[float, float]) -> float:

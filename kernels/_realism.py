@@ -38,6 +38,8 @@ from typing import Any, NamedTuple
 from ._lazy import jnp
 from ._philox import STREAM_NOISE, NoiseKey, normal_pair, philox4x32
 
+__all__ = ["Realism"]
+
 
 class Realism(NamedTuple):
     """Realism(encoder_step=None, noise_std=None, velocity_filter=None, update_every=None,
@@ -100,7 +102,7 @@ def measure(phi1, phi2, rz: Realism, step):
     if rz.noise_std is not None:
         k = rz.noise_key
         c0 = jnp.asarray(step).astype(jnp.uint32)
-        words = philox4x32(c0, STREAM_NOISE, k.c2, k.c3, k.k0, k.k1, jnp)
+        words = philox4x32((c0, STREAM_NOISE, k.c2, k.c3), (k.k0, k.k1), jnp)
         z1, z2 = normal_pair(words, jnp)
         phi1 = phi1 + rz.noise_std * z1.astype(phi1.dtype)
         phi2 = phi2 + rz.noise_std * z2.astype(phi2.dtype)

@@ -10,6 +10,8 @@ from __future__ import annotations
 from collections.abc import Callable, Iterator, Mapping
 from typing import Generic, Protocol, TypeVar
 
+__all__ = ["Registry", "UnknownNameError"]
+
 
 class Named(Protocol):
     @property

@@ -8,8 +8,12 @@ from __future__ import annotations
 
 from typing import TYPE_CHECKING, NamedTuple
 
-if TYPE_CHECKING:
-    from ._params import ArrayLike
+if TYPE_CHECKING:  # not from ._params, which imports this module
+    from jax import Array
+
+    ArrayLike = Array | float
+
+__all__ = ["PRESETS", "RIG_ATTRS", "RIG_FIELDS", "RigParams"]
 
 
 class RigParams(NamedTuple):

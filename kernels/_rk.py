@@ -8,6 +8,8 @@ from dataclasses import dataclass
 import jax
 import numpy as np
 
+__all__ = ["RK4", "ButcherTableau", "rk_step"]
+
 
 @dataclass(frozen=True)
 class ButcherTableau:

@@ -1,13 +1,13 @@
 """Process setup for JAX, done by entry points, never by an import: float64 and XLA:CPU flags.
 
 ``configure_jax()`` is the one function that changes process state: the CLI, the Dask worker
-setup (``sweep.tasks.setup_worker_process``), the test conftest and the benchmarks call it
+setup (``sweep.run.workers.setup_worker_process``), the test conftest and the benchmarks call it
 before JAX first computes. Importing ``kernels`` changes nothing.
 
 XLA options that depend on the CPU are chosen from the CPU's features (``cpu_features``), so
 that a flag measured to help on one CPU kind is never assumed on another: the 512-bit vector
-preference is asked for only where AVX-512 is present (on AVX2-only CPUs it measured no gain,
-benchmarks/RESULTS.md). A flag the user already put in XLA_FLAGS always wins.
+preference is asked for only where AVX-512 is present (the measurements: benchmarks/RESULTS.md).
+A flag the user already put in XLA_FLAGS always wins.
 """
 
 from __future__ import annotations
@@ -17,6 +17,8 @@ import sys
 from collections.abc import Iterable
 
 import numpy as np
+
+__all__ = ["PrecisionError", "check_dtype", "configure_jax", "cpu_features", "xla_cpu_flags"]
 
 #: where Linux lists the CPU's feature flags
 CPUINFO = "/proc/cpuinfo"

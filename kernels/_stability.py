@@ -9,6 +9,18 @@ from jax import Array
 
 from ._params import ModelParams
 
+__all__ = [
+    "EQUILIBRIUM_NAMES",
+    "MAXIMUM",
+    "MINIMUM",
+    "SADDLE",
+    "classify_equilibrium",
+    "critical_currents",
+    "eigenfrequencies_squared",
+    "hessian_eigenvalues",
+    "quadratic_potential",
+]
+
 MINIMUM, SADDLE, MAXIMUM = 0, 1, 2
 EQUILIBRIUM_NAMES = {MINIMUM: "minimum", SADDLE: "saddle", MAXIMUM: "maximum"}
 

@@ -7,6 +7,8 @@ import jax.numpy as jnp
 import numpy as np
 from jax import Array, lax
 
+__all__ = []
+
 
 def divisor_sqrt(x) -> Array:
     """max(sqrt(x), sqrt(tiny)): sqrt(x) for use as a divisor, floored at the root of the
@@ -56,10 +58,10 @@ def exp_nonpositive(x) -> Array:
     """exp(x) for float64 x <= 0 (positive x is taken as 0), within 1 ulp of numpy's exp.
 
     XLA's float64 exp is a rational approximation with a divide and a 2^n scaling in four
-    multiplies whose integer steps AVX2 lacks (an int64 arithmetic shift, masks), so it costs
-    about twice as many instructions per lane on AVX2 as on AVX-512. Here: n = round(x / ln 2),
-    r = x - n ln 2 in two parts (Cody-Waite), a polynomial for exp(r) (no divide), and 2^n
-    from the bits of n + 1.5 * 2^52 moved into the exponent field by a 64-bit shift: only
+    multiplies whose integer steps AVX2 lacks (an int64 arithmetic shift, masks) and emulates
+    with several instructions each. Here: n = round(x / ln 2), r = x - n ln 2 in two parts
+    (Cody-Waite), a polynomial for exp(r) (no divide), and 2^n from the bits of
+    n + 1.5 * 2^52 moved into the exponent field by a 64-bit shift: only
     operations that both ISAs have as vector instructions, in the same order on both, so the
     bits are the same on every CPU kind. Edges: exp(0) = 1, -inf -> 0, nan -> nan, x below
     about -745.13 -> 0; results below 2^-1022 are subnormal (or 0 where the CPU flushes them,

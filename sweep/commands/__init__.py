@@ -4,7 +4,8 @@ handler (``register_command``); ``sweep.cli`` builds the parser from the registr
 A command module imports nothing heavy at import time (no JAX, no matplotlib): ``sweep run``
 and ``sweep --help`` load every command module, and the client of a sweep stays JAX-free;
 the handler imports what it needs when it runs. Adding a command is adding a module here
-(``load_commands`` imports every module of this package).
+(``load_commands`` imports every module of this package). May import: every package of sweep
+(views, trust, studies, run, store, config) and kernels; ``sweep.cli`` alone imports this one.
 """
 
 from __future__ import annotations
@@ -81,7 +82,7 @@ def run_provenance(args: argparse.Namespace, command: str) -> tuple[str, str]:
     """run_provenance(args, command) -> (the command that resumes the store, without -o; the
     full command line), as `sweep status` and the store's ``history`` record them; paths
     relative to the working directory where they lie inside it."""
-    from ..provenance import command_line
+    from ..store import command_line
 
     sets = [x for o in args.overrides for x in ("--set", o)]
     resume = command_line([command, str(args.config), *sets], (args.config,))

@@ -29,9 +29,9 @@ def arguments(p: argparse.ArgumentParser) -> None:
 def handle(args: argparse.Namespace) -> int:
     import numpy as np
 
-    from ..certify import run_certify, summary
     from ..config import ConfigError
     from ..store import open_group
+    from ..trust.certify import run_certify, summary
 
     if args.overrides:
         raise ConfigError("--set: certify recomputes a store with its own config; no --set")

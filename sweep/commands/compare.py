@@ -18,9 +18,9 @@ def arguments(p: argparse.ArgumentParser) -> None:
 
 
 def handle(args: argparse.Namespace) -> int:
-    from ..compare import default_store, run_compare, summary
     from ..config import load_config
-    from ..engine import report_run
+    from ..run.execute import report_run
+    from ..trust.compare import default_store, run_compare, summary
 
     cfg = load_config(args.config, args.overrides)
     store = Path(args.store) if args.store else default_store(args.config)

@@ -25,13 +25,13 @@ def handle(args: argparse.Namespace) -> int:
             raise ConfigError(
                 "--reference takes no CONFIG and no --set: it prints the reference of every key"
             )
-        from ..reference import reference_markdown
+        from ..config import reference_markdown
 
         print(reference_markdown(), end="")
         return 0
     if args.config is None:
         raise ConfigError("CONFIG is missing: give a TOML config, or --reference")
-    from ..reference import effective_toml
+    from ..config import effective_toml
 
     data = read_config_data(args.config, args.overrides)
     cfg = config_from_dict(data)

@@ -58,20 +58,13 @@ def arguments(p: argparse.ArgumentParser) -> None:
 def handle(args: argparse.Namespace) -> int:
     import tomllib
 
-    from .._shared import atomic_write, check_figure_path
     from ..config import ConfigError, apply_overrides, config_from_dict
-    from ..plots import (
-        basin_map,
-        can_compare,
-        compare_figure,
-        compare_maps,
-        cost_figure,
-        cost_table,
-        facet_maps,
-        map_notes,
-        maps_figure,
-        open_store,
-    )
+    from ..store import atomic_write
+    from ..store.dataset import open_store
+    from ..views.cost import cost_figure, cost_table
+    from ..views.figpath import check_figure_path
+    from ..views.maps import basin_map, can_compare, compare_maps, facet_maps, map_notes
+    from ..views.plots import compare_figure, maps_figure
 
     if not 10 <= args.dpi <= 1200:
         raise ConfigError(f"--dpi {args.dpi:g}: allowed: 10 <= dpi <= 1200 (dots per inch)")

@@ -56,8 +56,9 @@ def check_values(args: argparse.Namespace) -> None:
 
 
 def handle(args: argparse.Namespace) -> int:
-    from .._shared import atomic_write, check_figure_path
     from ..config import ConfigError, load_config
+    from ..store import atomic_write
+    from ..views.figpath import check_figure_path
 
     cfg = load_config(args.config, args.overrides)
     if not 10 <= args.dpi <= 1200:
@@ -67,8 +68,8 @@ def handle(args: argparse.Namespace) -> int:
     out = check_figure_path(args.out or Path("outputs") / f"{stem}.portrait.png", "-o")
     import kernels as K
 
-    from ..batch import rig_params
-    from ..figures import Portrait, portrait_figure
+    from ..run.batch import rig_params
+    from ..views.figures import Portrait, portrait_figure
 
     params = K.model_params(rig_params(cfg), cfg.model.friction_eps)
     pt = Portrait.compute(args.E, params, args.i1, args.i2, conservative=args.conservative)

@@ -26,7 +26,7 @@ def arguments(p: argparse.ArgumentParser) -> None:
 
 def handle(args: argparse.Namespace) -> int:
     from ..config import ConfigError
-    from ..refine import run_refine
+    from ..trust.refine import run_refine
 
     if args.overrides:
         raise ConfigError("--set: refine computes with the store's own config; no --set")

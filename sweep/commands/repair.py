@@ -1,5 +1,5 @@
 """`sweep repair STORE [--workers N] [--scheduler ADDRESS] [-q]`: recompute exactly the
-damaged and missing chunks of a store with its own config (sweep.repair)."""
+damaged and missing chunks of a store with its own config (sweep.run.repair)."""
 
 from __future__ import annotations
 
@@ -15,7 +15,7 @@ def arguments(p: argparse.ArgumentParser) -> None:
 
 
 def handle(args: argparse.Namespace) -> int:
-    from ..repair import cli_repair
+    from ..run.repair import cli_repair
 
     return cli_repair(args)
 

@@ -56,7 +56,7 @@ def handle(args: argparse.Namespace) -> int:
             f"--set {args.overrides[0]!r}: reproduce runs the paper's own configs; use "
             "`sweep simulate CONFIG --set ...` to vary a case"
         )
-    from ..reproduce import reproduce, write_report
+    from ..views.reproduce import reproduce, write_report
 
     out = Path(args.out)
     if out.exists() and not out.is_dir():

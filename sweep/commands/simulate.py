@@ -78,7 +78,7 @@ def _resolve(args: argparse.Namespace):
     from ..config import ConfigError, config_from_dict, read_config_data
 
     if args.from_store:
-        from ..point import point_config, store_config_data, store_point
+        from ..views.point import point_config, store_config_data, store_point
 
         if args.config is not None or args.point:
             raise ConfigError(
@@ -98,7 +98,7 @@ def _resolve(args: argparse.Namespace):
     data = read_config_data(args.config, args.overrides)
     stem = Path(args.config).stem
     if args.point:
-        from ..point import parse_point, point_config
+        from ..views.point import parse_point, point_config
 
         point = parse_point(args.point, config_from_dict(data))
         return point_config(data, point), stem, point
@@ -126,20 +126,24 @@ def _swept_gains_note(cfg) -> str | None:
 
 
 def handle(args: argparse.Namespace) -> int:
-    from .._shared import atomic_write, check_figure_path
-    from ..config import ConfigError, apply_overrides, config_from_dict
-    from ..provenance import command_line
+    from ..config import MULTIFIDELITY, ConfigError, apply_overrides, config_from_dict
+    from ..store import atomic_write, command_line
+    from ..views.figpath import check_figure_path
 
     cfg, stem, point = _resolve(args)
-    if cfg.model.kind == "multifidelity":  # one trajectory: the model the sweep trusts most
-        print("note: model.kind = 'multifidelity': simulating the full model (6)-(7)")
-        cfg = cfg.with_model("full")
+    if cfg.model.kind == MULTIFIDELITY:  # one trajectory: the model the sweep trusts most
+        import kernels as K
+
+        decider = cfg.model.kinds[-1]
+        label = K.MODELS[cfg.model.form_of(decider)].label
+        print(f"note: model.kind = 'multifidelity': simulating the {decider} model {label}")
+        cfg = cfg.with_model(decider)
     out = Path(args.out) if args.out else Path("outputs") / f"{stem}.traj.nc"
     png = check_figure_path(args.png if args.png else Path("outputs") / f"{stem}.traj.png", "--png")
     _check_format(out)
     _check_overwrite(out, png, args.overwrite)
     # JAX and matplotlib only once the input is known good
-    from ..simulate import (
+    from ..views.simulate import (
         check_out,
         check_simulate,
         metrics_table,
@@ -161,10 +165,10 @@ def handle(args: argparse.Namespace) -> int:
         raise ConfigError(
             f"-o {str(out)!r} exists; add --overwrite to replace it or give another path"
         )
-    from ..tasks import enable_compile_cache
+    from ..run.workers import enable_compile_cache
 
     enable_compile_cache()  # the workers' persistent cache: a repeated case compiles once
-    from ..plots import time_history_figure
+    from ..views.history import time_history_figure
 
     argv = getattr(args, "argv", ["simulate", str(args.config)])
     paths = (args.config, args.out, args.png, args.from_store)
@@ -172,7 +176,7 @@ def handle(args: argparse.Namespace) -> int:
     if point is not None:
         extra["point"] = ", ".join(f"{k} = {v!r}" for k, v in point.values.items())
     if point is not None and point.index is not None:
-        from ..provenance import relative_path
+        from ..store import relative_path
 
         extra |= {"sweep_store": relative_path(args.from_store), "sweep_index": point.index}
     ds = simulate(cfg, name=stem, invocation=command_line(argv, paths), extra_attrs=extra)

@@ -27,8 +27,9 @@ def arguments(p: argparse.ArgumentParser) -> None:
 
 
 def handle(args: argparse.Namespace) -> int:
-    from .._shared import atomic_write, check_figure_path
     from ..config import ConfigError, load_config
+    from ..store import atomic_write
+    from ..views.figpath import check_figure_path
 
     cfg = load_config(args.config, args.overrides)
     if not 10 <= args.dpi <= 1200:
@@ -39,8 +40,8 @@ def handle(args: argparse.Namespace) -> int:
     out = check_figure_path(args.out or Path("outputs") / f"{stem}.stability.png", "-o")
     import kernels as K
 
-    from ..batch import rig_params
-    from ..figures import stability_figure
+    from ..run.batch import rig_params
+    from ..views.figures import stability_figure
 
     params = K.model_params(rig_params(cfg), cfg.model.friction_eps)
     fig = stability_figure(params, i_max=args.i_max, magnets=cfg.model.magnets)

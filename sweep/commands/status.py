@@ -37,16 +37,16 @@ def arguments(p: argparse.ArgumentParser) -> None:
 
 def handle(args: argparse.Namespace) -> int:
     if args.verify:
-        from ..repair import cli_verify
+        from ..run.repair import cli_verify
 
         code = cli_verify(args)
     else:
-        from ..engine import status_text
+        from ..run.status import status_text
 
         print(status_text(args.store), end="")
         code = 0
     if args.entropy:
-        from ..entropy import entropy_table
+        from ..trust.entropy import entropy_table
 
         print()
         print(entropy_table(args.store, box=args.box), end="")

@@ -1,0 +1,122 @@
+"""sweep.config: the TOML config (SPEC section 4), validated; the lowest layer of sweep.
+
+Owns the schema sections, the error messages (one line: key, value, what is allowed, the
+closest key of a typo), reading TOML text and files with ``--set`` overrides, the TOML writer
+and the config reference (docs/CONFIG.md). May import: kernels (its registries: laws, gains,
+models, metrics, Table 2) and nothing else of sweep.
+"""
+
+from .cluster import ClusterSection
+from .dims import (
+    DEFAULT_LAW,
+    INITIAL_DIMS,
+    LEGACY_CORE_DIMS,
+    REALISM_DIMS,
+    core_dims,
+    dim_attrs,
+    extra_dims,
+    law_dims,
+    spread_dims,
+)
+from .errors import REFERENCE, ConfigError, closest, toml_text, with_reference
+from .fields import RANGE_KEYS, StrictSection, field_rule, is_range_table, key
+from .grid import GridSection, RangeSpec, check_grid_entry, grid_values
+from .loading import apply_overrides, load_config, parse_override, read_config_data
+from .reference import effective_toml, reference_markdown
+from .schema import NON_RESULT_KEYS, Config, config_from_dict, result_settings
+from .sections import (
+    COMPARED_KINDS,
+    MAX_WORKERS,
+    MULTIFIDELITY,
+    MULTIFIDELITY_KINDS,
+    ControlSection,
+    IntegratorSection,
+    LimitsSection,
+    ModelSection,
+    MultifidelitySection,
+    RunSection,
+    SimulateSection,
+    SuccessSection,
+    model_kinds,
+)
+from .studies import (
+    DEFAULT_SEED,
+    ENCODER_STEP,
+    MAX_SAMPLES,
+    VELOCITY_FILTER,
+    RealismSection,
+    Spread,
+    UncertaintySection,
+    describe_studies,
+    has_realism,
+    realism_of,
+    samples_of,
+    seed_of,
+    study_dims,
+)
+from .units import units_tex, units_text
+
+__all__ = [
+    "COMPARED_KINDS",
+    "DEFAULT_LAW",
+    "DEFAULT_SEED",
+    "ENCODER_STEP",
+    "INITIAL_DIMS",
+    "LEGACY_CORE_DIMS",
+    "MAX_SAMPLES",
+    "MAX_WORKERS",
+    "MULTIFIDELITY",
+    "MULTIFIDELITY_KINDS",
+    "NON_RESULT_KEYS",
+    "RANGE_KEYS",
+    "REALISM_DIMS",
+    "REFERENCE",
+    "VELOCITY_FILTER",
+    "ClusterSection",
+    "Config",
+    "ConfigError",
+    "ControlSection",
+    "GridSection",
+    "IntegratorSection",
+    "LimitsSection",
+    "ModelSection",
+    "MultifidelitySection",
+    "RangeSpec",
+    "RealismSection",
+    "RunSection",
+    "SimulateSection",
+    "Spread",
+    "StrictSection",
+    "SuccessSection",
+    "UncertaintySection",
+    "apply_overrides",
+    "check_grid_entry",
+    "closest",
+    "config_from_dict",
+    "core_dims",
+    "describe_studies",
+    "dim_attrs",
+    "effective_toml",
+    "extra_dims",
+    "field_rule",
+    "grid_values",
+    "has_realism",
+    "is_range_table",
+    "key",
+    "law_dims",
+    "load_config",
+    "model_kinds",
+    "parse_override",
+    "read_config_data",
+    "realism_of",
+    "reference_markdown",
+    "result_settings",
+    "samples_of",
+    "seed_of",
+    "spread_dims",
+    "study_dims",
+    "toml_text",
+    "units_tex",
+    "units_text",
+    "with_reference",
+]

@@ -1,0 +1,14 @@
+"""sweep.studies: robustness studies, as products of the engine.
+
+Owns the uncertain sweep (``uncertainty``: every grid point integrated for sampled rigs; its
+store holds the per-point success probability with its 95 % Wilson interval and the other
+aggregates, and optionally every metric per sample), registered as the product "uncertain".
+What each lane of such a batch integrates (the draws of the rigs, the sensor and actuator
+inputs of [realism]) is the batch bridge's (``sweep.run.lanes``); the sections and their
+checks are the config's (``sweep.config.studies``). May import: sweep.run, sweep.store,
+sweep.config, kernels.
+"""
+
+from . import uncertainty
+
+__all__ = ["uncertainty"]

@@ -1,0 +1,281 @@
+"""`sweep certify STORE`: is the map converged in the step size and in the friction smoothing?
+
+Every done point (or a seeded random fraction of them) is computed again twice, with the
+model's step halved (``integrator.dt`` for the full model, ``integrator.averaged_dt`` for the
+averaged one; a multi-fidelity store's points with the model that decided them) and with
+``model.friction_eps`` halved, on Dask workers in dense batches. A point is *certified* when
+its ``success`` is the same in both; the store gains two annotation variables:
+
+- ``certified`` (uint8; 1 unchanged, 0 flipped; missing (255) where not checked);
+- ``t_reach_shift`` (s): the largest |change of t_reach| over the two recomputations (NaN where
+  not checked, or where t_reach is missing in the original or in a recomputation).
+
+The summary gives the agreement in basin-boundary cells (a grid neighbour along E0, P0 or
+Delta0 has the other label) and in interior cells apart, per check, and lists the cells that
+flip.
+"""
+
+from __future__ import annotations
+
+import time
+from dataclasses import dataclass, field
+from pathlib import Path
+
+import numpy as np
+
+import kernels as K
+
+from ..config import MULTIFIDELITY, Config, ConfigError
+from .basins import percent, share
+
+#: the checks: name -> (what is halved, how the config key is found)
+CHECKS = ("dt/2", "friction_eps/2")
+CERTIFIED_ATTRS = {
+    "units": "1",
+    "long_name": "success unchanged with the step halved and with friction_eps halved "
+    "(missing: not checked)",
+    "flag_values": [0, 1],
+    "flag_meanings": "flipped unchanged",
+}
+SHIFT_ATTRS = {
+    "units": "s",
+    "long_name": "largest change of t_reach with the step halved or friction_eps halved",
+}
+
+
+@dataclass
+class CertifyReport:
+    """What `sweep certify` found.
+
+    Parameters
+    ----------
+    checked : int
+        Points recomputed.
+    flipped : dict of str to numpy.ndarray
+        Per check, bool over the checked points: success changed.
+    index : numpy.ndarray
+        Flat grid indices of the checked points.
+    boundary : numpy.ndarray
+        Bool over the checked points: a basin-boundary cell.
+    shift : numpy.ndarray
+        t_reach shift (s) over the checked points.
+    """
+
+    store: Path
+    checked: int
+    index: np.ndarray
+    flipped: dict[str, np.ndarray]
+    boundary: np.ndarray
+    shift: np.ndarray
+    original: np.ndarray
+    steps: dict[str, str] = field(default_factory=dict)
+    wall_s: float = 0.0
+
+    @property
+    def certified(self) -> np.ndarray:
+        """Bool over the checked points: unchanged by every check."""
+        out = np.ones(self.checked, bool)
+        for f in self.flipped.values():
+            out &= ~f
+        return out
+
+    def agreement(self, where: str = "all") -> float:
+        """Share of certified points among the checked ones ("all"), the interior or the
+        boundary cells; NaN where there are none."""
+        mask = {"all": None, "interior": ~self.boundary, "boundary": self.boundary}[where]
+        return share(self.certified, mask)
+
+
+def _select(done: np.ndarray, fraction: float | None, seed: int) -> np.ndarray:
+    idx = np.flatnonzero(done.reshape(-1))
+    if fraction is None or fraction >= 1:
+        return idx
+    k = max(1, round(fraction * idx.size))
+    rng = np.random.default_rng(seed)
+    return np.sort(rng.choice(idx, size=k, replace=False))
+
+
+def _variants(cfg: Config, kind: str) -> dict[str, Config]:
+    """The two recomputation configs of a model kind: its step halved (the [integrator] key
+    its record names) and friction_eps halved."""
+    key = K.MODELS[cfg.model.form_of(kind)].step
+    step_key = f"integrator.{key}"
+    step = getattr(cfg.integrator, key)
+    return {
+        "dt/2": cfg.with_model(kind, **{step_key: step / 2}),
+        "friction_eps/2": cfg.with_model(
+            kind, **{"model.friction_eps": cfg.model.friction_eps / 2}
+        ),
+    }
+
+
+def run_certify(
+    store: str | Path,
+    *,
+    fraction: float | None = None,
+    seed: int = 0,
+    workers: int | None = None,
+    scheduler: str | None = None,
+    client=None,
+) -> CertifyReport:
+    """run_certify(store, *, fraction=None, seed=0, workers=None, scheduler=None, client=None) ->
+    CertifyReport; writes ``certified`` and ``t_reach_shift`` into the store.
+
+    Parameters
+    ----------
+    store : str or Path
+        A `sweep run` store (done points only are checked).
+    fraction : float, optional
+        Check a random fraction (0 < F <= 1) of the done points instead of all.
+    seed : int
+        Seed of that random choice.
+    workers : int, optional
+        Local Dask worker processes (default: the store config's run.workers).
+    scheduler : str, optional
+        Address of a running Dask scheduler.
+    client : distributed.Client, optional
+        An existing client to use instead of starting one.
+
+    Raises
+    ------
+    ConfigError
+        Nothing written: not a sweep store, no done point, a bad fraction, a store in use.
+    """
+    from ..run.points import evaluate_on_workers, worker_client
+    from ..run.records import Records
+    from ..store import Grid, StoreLock
+    from .annotations import boundary_of, open_sweep_store, require_nominal, write_annotations
+
+    t0 = time.perf_counter()
+    store = Path(store)
+    if fraction is not None and not (0 < fraction <= 1):
+        raise ConfigError(f"--fraction = {fraction}: allowed 0 < F <= 1")
+    info, cfg, g = open_sweep_store(store)
+    if info.attrs.get("product") == "compare":
+        raise ConfigError(f"store {str(store)!r} is a `sweep compare` store; certify a sweep")
+    require_nominal(cfg, "sweep certify", store)
+    dims = info.dims
+    coords = {d: np.asarray(g[d][...]) for d in dims}
+    grid = Grid(coords, info.chunks)
+    with StoreLock(store):
+        # chunks that cannot be read (damage: `sweep status --verify` names them) are not done
+        (done, success, t_reach), bad = _read(g, grid, ("done", 0), ("success", 0),
+                                              ("t_reach", np.nan))  # fmt: skip
+        done = done == 1
+        for c in bad:
+            done[grid.region(c)] = False
+        if not done.any():
+            raise ConfigError(f"store {str(store)!r} has no computed point yet; run `sweep run`")
+        t_reach = t_reach.astype(np.float64)
+        idx = _select(done, fraction, seed)
+        if cfg.model.kind == MULTIFIDELITY:  # each point with the model that decided it
+            decided = _read(g, grid, ("decided_by", 255))[0][0].reshape(-1)[idx]
+            screen, decider = cfg.model.kinds
+            kinds = {decider: decided == 1, screen: decided != 1}
+        else:
+            kinds = {cfg.model.kind: np.ones(idx.size, bool)}
+        coords_idx = np.unravel_index(idx, success.shape)
+        points = {d: coords[d][c] for d, c in zip(dims, coords_idx, strict=True)}
+        new_success = {c: np.empty(idx.size, np.uint8) for c in CHECKS}
+        new_t = {c: np.empty(idx.size) for c in CHECKS}
+        steps: dict[str, str] = {}
+        records = Records.from_config(cfg)
+        batch = int(np.prod(info.chunks))
+        with worker_client(workers, scheduler, client, cfg) as client:
+            for kind, sel in kinds.items():
+                if not sel.any():
+                    continue
+                for check, vcfg in _variants(cfg, kind).items():
+                    steps[f"{kind} {check}"] = (
+                        f"{vcfg.model_dt_key} = {vcfg.model_dt:g} s"
+                        if check == "dt/2"
+                        else f"friction_eps = {vcfg.model.friction_eps:g} rad/s"
+                    )
+                    part = {d: v[sel] for d, v in points.items()}
+                    out = evaluate_on_workers(client, vcfg, part, batch, records)
+                    new_success[check][sel] = out["success"]
+                    new_t[check][sel] = out["t_reach"]
+        orig = success.reshape(-1)[idx]
+        t_orig = t_reach.reshape(-1)[idx]
+        flipped = {c: new_success[c] != orig for c in CHECKS}
+        with np.errstate(invalid="ignore"):
+            shifts = np.stack([np.abs(new_t[c] - t_orig) for c in CHECKS])
+        shift = np.where(np.all(np.isfinite(shifts), axis=0), shifts.max(axis=0), np.nan)
+        boundary = boundary_of(success * done, dims, coords).reshape(-1)[idx]
+        report = CertifyReport(store, idx.size, idx, flipped, boundary, shift, orig, steps)
+        cert = np.full(success.size, 255, np.uint8)
+        cert[idx] = report.certified.astype(np.uint8)
+        moved = np.full(success.size, np.nan)
+        moved[idx] = shift
+        attrs = dict(CERTIFIED_ATTRS)
+        attrs["checks"] = "; ".join(f"{k}: {v}" for k, v in steps.items())
+        attrs["fraction"] = float(fraction) if fraction is not None else 1.0
+        attrs["seed"] = int(seed)
+        write_annotations(
+            store,
+            grid,
+            {
+                "certified": (cert.reshape(success.shape), attrs, 255),
+                "t_reach_shift": (moved.reshape(success.shape), dict(SHIFT_ATTRS), np.nan),
+            },
+        )
+    report.wall_s = time.perf_counter() - t0
+    return report
+
+
+def _read(g, grid, *names: tuple[str, object]) -> tuple[list[np.ndarray], set[int]]:
+    """Whole variables of the store ((name, fill) pairs): their values, chunks that cannot
+    be read as the fill, and the set of those chunks."""
+    from ..store import read_chunks
+
+    out, bad = [], set()
+    for name, fill in names:
+        values, unreadable = read_chunks(g[name], grid, fill)
+        out.append(values)
+        bad.update(unreadable)
+    return out, bad
+
+
+def summary(report: CertifyReport, dims, coords, limit: int = 40) -> str:
+    """summary(report, dims, coords, limit=40) -> the `sweep certify` report: agreement
+    overall, in interior and in boundary cells, per check, the t_reach shifts and the cells
+    that flip (at most ``limit`` listed)."""
+    from .annotations import point_label
+
+    r = report
+    n = r.checked
+    lines = [
+        f"certify {r.store}: {n:,} points recomputed ("
+        + "; ".join(f"{k}: {v}" for k, v in r.steps.items())
+        + ")",
+        f"success unchanged: {percent(r.agreement())} of the checked points; interior cells "
+        f"{percent(r.agreement('interior'))} ({int((~r.boundary).sum()):,} points), boundary "
+        f"cells {percent(r.agreement('boundary'))} ({int(r.boundary.sum()):,} points: a "
+        "neighbour along E0, P0 or Delta0 has the other label)",
+        "flips per check: "
+        + ", ".join(f"{c} {int(f.sum())} ({percent(share(f))})" for c, f in r.flipped.items()),
+    ]
+    ok = np.isfinite(r.shift)
+    if ok.any():
+        s = r.shift[ok]
+        lines.append(
+            f"t_reach moved (where reached in every run, {int(ok.sum()):,} points): median "
+            f"{np.median(s):.2e} s, 95 % below {np.percentile(s, 95):.2e} s, max {s.max():.2e} s"
+        )
+    bad = np.flatnonzero(~r.certified)
+    if bad.size:
+        shape = tuple(len(coords[d]) for d in dims)
+        lines.append(f"cells that flip ({bad.size}):")
+        for k in bad[:limit]:
+            where = point_label(dims, coords, np.unravel_index(r.index[k], shape))
+            which = ", ".join(c for c, f in r.flipped.items() if f[k])
+            cell = "boundary" if r.boundary[k] else "interior"
+            lines.append(
+                f"  {where}: success {int(r.original[k])} -> {1 - int(r.original[k])} "
+                f"with {which} ({cell} cell)"
+            )
+        if bad.size > limit:
+            lines.append(f"  ... and {bad.size - limit} more (the store's `certified` == 0)")
+    else:
+        lines.append("no cell flips")
+    return "\n".join(lines) + "\n"

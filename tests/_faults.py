@@ -11,7 +11,7 @@ package). The faults are chosen by the JSON in $MAGPEND_TEST_FAULTS, for example
   ``DIR/hold-result`` ("committed" or the exception's class name);
 - delay_s: every task waits this long before it commits (a slow chunk that costs no CPU;
   the chunk tasks of `sweep run`, of the multi-fidelity averaged pass and of `sweep compare`);
-- batch_delay_s: every dense batch (``sweep.pointwork.evaluate_batch``: the multi-fidelity
+- batch_delay_s: every dense batch (``sweep.run.points.evaluate_batch``: the multi-fidelity
   full pass, certify, refine) waits this long before it computes;
 - batch_oserror_once: the first batch (across all workers) raises OSError;
 - full_after: after this many commits every commit fails with ENOSPC (a disk that fills).
@@ -35,16 +35,16 @@ def dask_setup(worker) -> None:
     spec = json.loads(os.environ.get("MAGPEND_TEST_FAULTS", "{}"))
     if not spec:
         return
-    import sweep.compare as compare
-    import sweep.multifidelity as multifidelity
-    import sweep.pointwork as pointwork
-    import sweep.tasks as tasks
+    import sweep.run.points as pointwork
+    import sweep.run.tasks as tasks
+    import sweep.trust.compare as compare
+    import sweep.trust.multifidelity as multifidelity
 
     marks = Path(spec["marks"])
     compute, write = tasks.compute_chunk, tasks.write_chunk
     evaluate_batch = pointwork.evaluate_batch
 
-    def faulty_compute(store, cfg, grid, chunk, records, epoch):
+    def faulty_compute(store, cfg, grid, chunk, records, epoch, **kw):
         if chunk in spec.get("kill", []):
             (marks / f"kill-{chunk}-{os.getpid()}").touch()
             os._exit(3)
@@ -55,7 +55,7 @@ def dask_setup(worker) -> None:
                 pass
             else:
                 raise OSError(errno.EIO, "injected transient I/O error")
-        return compute(store, cfg, grid, chunk, records, epoch)
+        return compute(store, cfg, grid, chunk, records, epoch, **kw)
 
     def holding_write(store, grid, chunk, metrics, epoch, records=None, **kw):
         hold = spec.get("hold")
@@ -80,9 +80,9 @@ def dask_setup(worker) -> None:
         if full_after is not None:
             (marks / f"commit-{chunk}").touch()
 
-    def compute_with_t_end(store, cfg, grid, chunk, records, epoch):
+    def compute_with_t_end(store, cfg, grid, chunk, records, epoch, **kw):
         _task.t_end = cfg.integrator.t_end
-        return faulty_compute(store, cfg, grid, chunk, records, epoch)
+        return faulty_compute(store, cfg, grid, chunk, records, epoch, **kw)
 
     def slow_batch(*args, **kw):
         if spec.get("batch_oserror_once"):

@@ -90,8 +90,7 @@ def chunks_done(store: Path) -> int:
     info = inspect_store(store)
     if info.kind != "sweep":
         return 0
-    from sweep.grid import Grid
-    from sweep.store import open_group
+    from sweep.store import Grid, open_group
 
     try:
         g = open_group(store)
@@ -148,7 +147,7 @@ def reference(cfg) -> dict[str, np.ndarray]:
     """Every metric of cfg's grid, from one evaluate_points call on all points at once, in
     store dtypes and grid shape: what any store of cfg must hold, value for value."""
     import kernels as K
-    from sweep.batch import evaluate_points
+    from sweep.run.batch import evaluate_points
     from sweep.store import encode_metrics
 
     coords = cfg.grid_coords()

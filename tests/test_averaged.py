@@ -9,8 +9,8 @@ import numpy as np
 import pytest
 
 import kernels as K
-from sweep.batch import evaluate_points
 from sweep.config import Config
+from sweep.run.batch import evaluate_points
 
 rng = np.random.default_rng(1)
 
@@ -44,17 +44,24 @@ def test_printed_17_differs_only_in_friction_factor():
     p = K.model_params(K.PRESETS["small"])
     y = jnp.array([20.0, 0.3, 2.0])
     a = K.epd_rhs(0.0, y, p, 0.1, -0.1)
-    b = K.epd_rhs(0.0, y, p, 0.1, -0.1, printed=True)
+    b = K.epd_rhs_printed(0.0, y, p, 0.1, -0.1)
     assert float(a[0]) == float(b[0]) and float(a[2]) == float(b[2])
     p0 = p._replace(zeta1=0.0, zeta2=0.0)
     fa = a[1] - K.epd_rhs(0.0, y, p0, 0.1, -0.1)[1]
-    fb = b[1] - K.epd_rhs(0.0, y, p0, 0.1, -0.1, printed=True)[1]
+    fb = b[1] - K.epd_rhs_printed(0.0, y, p0, 0.1, -0.1)[1]
     assert float(fa / fb) == pytest.approx(float(p.Omega) ** 2, rel=1e-12)
+
+
+def _trajectory(model, ctrl, y0, p, g, *, dt, t_end, save_dt):
+    """(t, y) of the ideal loop saved every save_dt."""
+    spec = K.Spec(model, ctrl, dt=dt, t_end=t_end)
+    tr = K.integrate_trajectory(spec, y0, K.Inputs(p, g), save=K.SaveAt(dt=save_dt))
+    return tr.t, tr.y
 
 
 def _period_averaged_full(p, E0, P0, D0, dt, t_end):
     y0 = K.state_from_epd(E0, P0, D0, 0.0, p.Omega)
-    t, ys = K.integrate_trajectory(
+    t, ys = _trajectory(
         K.FULL, K.Controller("none"), y0, p, K.Gains(), dt=dt, t_end=t_end, save_dt=dt
     )
     m = K.energy_matrix(ys[:, 0], ys[:, 1], ys[:, 2], ys[:, 3], p.Omega)
@@ -83,7 +90,7 @@ def test_corrected_17_tracks_full_model_printed_does_not():
     assert drift > 0.05  # the regime really moves P
     err = {}
     for model in (K.EPD, K.EPD_PRINTED):
-        ta, ya = K.integrate_trajectory(
+        ta, ya = _trajectory(
             model,
             K.Controller("none"),
             jnp.array([E0, P0, D0]),
@@ -157,12 +164,10 @@ def test_envelope_and_epd_integrate_the_same_dynamics():
     p = K.model_params(K.PRESETS["small"], 1e-9)
     ctrl, g = K.Controller("feedback"), K.Gains(i0=0.2)
     E0, P0, D0 = 25.0, 0.1, 2.5
-    _t, ye = K.integrate_trajectory(
+    _t, ye = _trajectory(
         K.ENVELOPE, ctrl, K.envelope_from_epd(E0, P0, D0), p, g, dt=1e-3, t_end=1.5, save_dt=0.1
     )
-    _, yp = K.integrate_trajectory(
-        K.EPD, ctrl, jnp.array([E0, P0, D0]), p, g, dt=1e-3, t_end=1.5, save_dt=0.1
-    )
+    _, yp = _trajectory(K.EPD, ctrl, jnp.array([E0, P0, D0]), p, g, dt=1e-3, t_end=1.5, save_dt=0.1)
     E, P, Q = K.epq_from_envelope(ye.T)
     assert np.abs(P).max() < 0.9
     np.testing.assert_allclose(E, yp[:, 0], rtol=1e-9)
@@ -270,12 +275,14 @@ def test_linearized_model_tracks_17_for_small_P():
     lin = K.Model(
         "lin",
         ("P", "dP"),
-        lambda t, y, p, a, b: K.linearized_rhs(t, y, E, p, i1, i2, "antiphase"),
+        lambda t, y, p, a, b: K.linearized_rhs(
+            t, y, K.linearized_coefficients(E, p, i1, i2, "antiphase")
+        ),
         lambda y, p: (y[0], y[0], y[0]),
         lambda y, p: y[0] * 0,
     )
     ful = K.Model("f17", ("P", "D"), f17, lambda y, p: (y[0], y[0], y[0]), lambda y, p: y[0] * 0)
-    _, yl = K.integrate_trajectory(
+    _, yl = _trajectory(
         lin,
         K.Controller("none"),
         jnp.array([0.01, dP0]),
@@ -285,7 +292,7 @@ def test_linearized_model_tracks_17_for_small_P():
         t_end=1.0,
         save_dt=0.05,
     )
-    _, yf = K.integrate_trajectory(
+    _, yf = _trajectory(
         ful, K.Controller("none"), y17, p_frozenE, K.Gains(), dt=1e-3, t_end=1.0, save_dt=0.05
     )
     assert np.abs(yf[:, 0]).max() < 0.2
@@ -315,8 +322,9 @@ def test_fast_bessel_gives_the_same_labels_as_jax_scipy():
         rhs_rows=rows_ref,
     )
     kw = dict(dt=0.05, t_end=20.0)
-    fast = K.integrate_metrics(K.ENVELOPE, K.Controller("feedback_decay"), w0, p, g, **kw)
-    ref = K.integrate_metrics(ref_model, K.Controller("feedback_decay"), w0, p, g, **kw)
+    ctrl, inputs = K.Controller("feedback_decay"), K.Inputs(p, g)
+    fast = K.integrate_metrics(K.Spec(K.ENVELOPE, ctrl, **kw), w0, inputs)
+    ref = K.integrate_metrics(K.Spec(ref_model, ctrl, **kw), w0, inputs)
     np.testing.assert_array_equal(fast["success"], ref["success"])
     assert 0 < fast["success"].mean() < 1
     np.testing.assert_allclose(fast["t_reach"], ref["t_reach"], rtol=1e-8)

@@ -24,7 +24,8 @@ from _sweep_cli import tree
 from hypothesis import HealthCheck, given, settings
 from hypothesis import strategies as st
 
-from sweep import cli, engine
+from sweep import cli
+from sweep.run import execute
 
 BASE = """\
 [integrator]
@@ -92,7 +93,7 @@ def _guard(monkeypatch) -> None:
     def no_cluster(*a, **kw):
         raise AssertionError("a bad input started a cluster")
 
-    monkeypatch.setattr(engine, "_client", no_cluster)
+    monkeypatch.setattr(execute, "make_client", no_cluster)
 
 
 def check(case: Bad, folder: Path) -> None:

@@ -12,10 +12,11 @@ import pytest
 import xarray as xr
 from _sweep_cli import run_sweep as sweep_cli
 
-from sweep.batch import evaluate_points
-from sweep.certify import run_certify, summary
 from sweep.config import load_config
-from sweep.engine import run_sweep, status_text
+from sweep.run.batch import evaluate_points
+from sweep.run.execute import run_sweep
+from sweep.run.status import status_text
+from sweep.trust.certify import run_certify, summary
 
 CONFIG = """\
 [model]
@@ -91,8 +92,7 @@ def test_a_damaged_annotation_is_reported_and_repaired_without_touching_the_resu
     as not checked) and computes nothing; every other value of the store stays."""
     import shutil
 
-    from sweep.fencing import chunk_file
-    from sweep.grid import Grid
+    from sweep.store import Grid, chunk_file
 
     store = tmp_path / "annotated.zarr"
     shutil.copytree(converged[0], store)

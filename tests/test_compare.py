@@ -12,10 +12,10 @@ import xarray as xr
 from _sweep_cli import CONFIGS
 from _sweep_cli import run_sweep as sweep_cli
 
-from sweep.batch import evaluate_points
-from sweep.compare import run_compare, summary
 from sweep.config import load_config
-from sweep.trust import boundary_of
+from sweep.run.batch import evaluate_points
+from sweep.trust.annotations import boundary_of
+from sweep.trust.compare import run_compare, summary
 
 REGION = CONFIGS / "fig13_region.toml"
 
@@ -43,9 +43,10 @@ def test_models_agree_away_from_boundaries_and_the_summary_names_the_rest(compar
     agree_interior = np.mean((sf == sa)[interior])
     assert agree_interior >= 0.96, agree_interior
     assert interior.mean() > 0.9
+    assert dims == ["E0", "P0", "Delta0", "i0"]  # the feedback law's one gain
     i0 = list(coords["i0"])
     dis = sf != sa
-    assert dis[..., i0.index(0.35), :].mean() > 5 * dis[..., i0.index(0.5), :].mean()
+    assert dis[..., i0.index(0.35)].mean() > 5 * dis[..., i0.index(0.5)].mean()
     # the report says so: rates by region and the slices and ranges where they disagree
     assert "in interior cells" in out and "in boundary cells" in out
     assert "by E0:" in out and "by i0:" in out
@@ -53,7 +54,7 @@ def test_models_agree_away_from_boundaries_and_the_summary_names_the_rest(compar
     k = lines.index(next(x for x in lines if x.startswith("where they disagree most")))
     worst = lines[k + 1]
     assert "i0 = 0.35" in worst and "Delta0" in worst and "E0" in worst
-    d = coords["Delta0"][np.nonzero(dis[..., i0.index(0.35), 0])[2]]
+    d = coords["Delta0"][np.nonzero(dis[..., i0.index(0.35)])[2]]
     assert f"Delta0 {d.min():.4g}..{d.max():.4g}" in worst
     # t_reach of the two models where both reach: the averaged model within a fraction of
     # a second (the envelope step is 0.1 s)

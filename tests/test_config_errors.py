@@ -17,7 +17,7 @@ import pytest
 from _sweep_cli import run_sweep, tree
 
 from sweep.config import ConfigError, load_config
-from sweep.simulate import check_simulate
+from sweep.views.simulate import check_simulate
 
 VALID = """\
 [model]
@@ -162,9 +162,9 @@ def test_a_valid_config_of_the_table_runs(tmp_path):
 
 def test_run_of_a_bad_config_exits_2(tmp_path):
     try:
-        importlib.import_module("sweep.engine")
+        importlib.import_module("sweep.run.execute")
     except ImportError:
-        pytest.skip("sweep.engine is not importable yet")
+        pytest.skip("sweep.run.execute is not importable yet")
     (tmp_path / "case.toml").write_text(VALID + "[grid]\nE0 = {start = 1.0, stop = 2.0}\n")
     before = tree(tmp_path)
     proc = run_sweep("run", "case.toml", "-o", "store/s.zarr", cwd=tmp_path)

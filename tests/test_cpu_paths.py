@@ -36,7 +36,8 @@ n = 64
 y0 = K.state_from_epd(rng.uniform(5, 40, n), rng.uniform(-0.9, 0.9, n),
                       rng.uniform(0, 2 * np.pi, n), 0.0, p.Omega)
 g = K.Gains(i0=jnp.asarray(rng.uniform(0.05, 0.5, n)), eta=0.2)
-m = K.integrate_metrics(K.FULL, K.Controller("feedback_decay"), y0, p, g, dt=1e-3, t_end=3.0)
+spec = K.Spec(K.FULL, K.Controller("feedback_decay"), dt=1e-3, t_end=3.0)
+m = K.integrate_metrics(spec, y0, K.Inputs(p, g))
 assert m["t_reach"].dtype == np.float64
 np.savez(sys.argv[1], **m)
 """

@@ -24,11 +24,11 @@ import xarray as xr
 
 import kernels as K
 from sweep import cli
-from sweep.batch import evaluate_points
-from sweep.config import CORE_DIMS, dim_attrs, load_config
-from sweep.engine import run_sweep, status_text
-from sweep.grid import Grid
-from sweep.store import LOCK_NAME, read_done, variables
+from sweep.config import core_dims, dim_attrs, load_config
+from sweep.run.batch import evaluate_points
+from sweep.run.execute import run_sweep
+from sweep.run.status import status_text
+from sweep.store import LOCK_NAME, Grid, read_done, variables
 
 REPO = Path(__file__).resolve().parents[1]
 BIN = Path(sys.executable).parent
@@ -130,13 +130,14 @@ def reference(work, cfg) -> Path:
 
 def test_round_trip_schema_and_values(reference, cfg):
     ds = xr.open_zarr(reference)
-    assert tuple(ds.dims) == CORE_DIMS
+    dims = core_dims(cfg.control.law)  # the law's gains (i0, eta) follow the initial state
+    assert tuple(ds.dims) == dims == ("E0", "P0", "Delta0", "i0", "eta")
     for v in variables():
-        assert ds[v].dims == CORE_DIMS, v
+        assert ds[v].dims == dims, v
         assert "units" in ds[v].attrs and "long_name" in ds[v].attrs, v
     assert set(ds.data_vars) == {*K.METRICS, "done"}
     coords = cfg.grid_coords()
-    for d in CORE_DIMS:
+    for d in dims:
         assert ds[d].dtype == np.float64
         np.testing.assert_array_equal(ds[d].values, coords[d])
         assert (ds[d].attrs["units"], ds[d].attrs["long_name"]) == dim_attrs()[d]
@@ -238,7 +239,8 @@ def _chunks_done(store: Path, grid: Grid) -> int:
 
 READY_RUNNER = """
 import sys
-from sweep import cli, engine  # everything imported before the signal
+from sweep import cli  # everything imported before the signal
+from sweep.run import execute
 print("ready", flush=True)
 sys.stdin.readline()
 sys.exit(cli.main(sys.argv[1:]))
@@ -496,7 +498,7 @@ def test_pin_process_pins_every_thread_including_xla_s(tmp_path):
     core = max(os.sched_getaffinity(0))
     code = (
         "import os, threading\n"
-        "from sweep.tasks import pin_process\n"
+        "from sweep.run.workers import pin_process\n"
         "threading.Thread(target=lambda: None).start()\n"  # a thread started before pinning
         f"assert pin_process({core})\n"
         "import jax.numpy as jnp\n"
@@ -516,8 +518,7 @@ def test_pin_process_pins_every_thread_including_xla_s(tmp_path):
 def test_local_workers_get_one_core_each():
     from distributed import Client, LocalCluster
 
-    from sweep.engine import _setup_workers
-    from sweep.tasks import local_cores
+    from sweep.run.workers import local_cores, setup_workers
 
     usable = sorted(os.sched_getaffinity(0))
     assert local_cores(len(usable) + 1) is None  # oversubscribed: the OS spreads them
@@ -528,7 +529,7 @@ def test_local_workers_get_one_core_each():
         ) as cluster,
         Client(cluster) as client,
     ):
-        _setup_workers(client, pin=True)
+        setup_workers(client, pin=True)
         got = client.run(lambda: sorted(os.sched_getaffinity(0)))
     if len(usable) >= 2:
         assert sorted(tuple(v) for v in got.values()) == [(usable[0],), (usable[1],)]

@@ -9,8 +9,8 @@ import math
 import numpy as np
 import pytest
 
-from sweep.basins import boundary_mask, dilate, periodic_dims
-from sweep.entropy import LOG2, basin_entropy, uncertain_fraction, uncertainty_exponent
+from sweep.trust.basins import boundary_mask, dilate, periodic_dims
+from sweep.trust.entropy import LOG2, basin_entropy, uncertain_fraction, uncertainty_exponent
 
 
 def _plane(n: int = 128):

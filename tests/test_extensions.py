@@ -18,16 +18,17 @@ import pytest
 import xarray as xr
 
 import kernels as K
-from sweep.batch import evaluate_points
 from sweep.config import ConfigError, config_from_dict, dim_attrs
-from sweep.engine import run_sweep, status_text
-from sweep.simulate import simulate
+from sweep.run.batch import evaluate_points
+from sweep.run.execute import run_sweep
+from sweep.run.status import status_text
+from sweep.views.simulate import simulate
 
 
-def toy_currents(t, E, P, Q, gains, params, *, polarity="repel"):
+def toy_currents(t, obs, gains, params, *, polarity="repel"):
     """i1 = +-kappa, i2 = -i1: constant currents whatever the state."""
     sign = 1.0 if polarity == "repel" else -1.0
-    c = sign * gains["kappa"] + jnp.zeros_like(E)
+    c = sign * gains["kappa"] + jnp.zeros_like(obs.E)
     return c, -c
 
 
@@ -108,8 +109,9 @@ def _all_points(cfg):
 def test_toy_law_and_metric_swept_end_to_end_on_real_workers(swept):
     cfg, store = swept
     ds = xr.open_zarr(store)
-    # the law's gain is a grid dimension with the record's attributes, after the core ones
-    assert tuple(ds.dims) == ("E0", "P0", "Delta0", "i0", "eta", "kappa")
+    # the law's gain is a grid dimension with the record's attributes, after the initial
+    # state (the gains of other laws, i0 and eta, are no dimensions of its sweeps)
+    assert tuple(ds.dims) == ("E0", "P0", "Delta0", "kappa")
     assert (ds.kappa.attrs["units"], ds.kappa.attrs["long_name"]) == dim_attrs()["kappa"]
     assert ds.kappa.attrs["long_name"] == "toy constant coil current kappa"
     # the metric is a variable of the store with the record's attributes
@@ -215,22 +217,24 @@ def test_integrator_takes_its_tableau(small):
     ctrl, g = K.Controller("feedback"), K.Gains(i0=0.35)
     y0 = K.state_from_epd(30.0, 0.3, 2.0, 0.0, p.Omega)
     t_end = 2.0
-    _, ref = K.integrate_trajectory(K.FULL, ctrl, y0, p, g, dt=1e-4, t_end=t_end, save_dt=t_end)
+    inputs, save = K.Inputs(p, g), K.SaveAt(dt=t_end)
+    spec = K.Spec(K.FULL, ctrl, dt=1e-4, t_end=t_end)
+    ref = K.integrate_trajectory(spec, y0, inputs, save=save).y
     dts = np.array([0.02, 0.01, 0.005])
     errs = []
     for dt in dts:
-        _, ys = K.integrate_trajectory(
-            K.FULL, ctrl, y0, p, g, dt=float(dt), t_end=t_end, save_dt=t_end, tableau=HEUN
-        )
+        spec = K.Spec(K.FULL, ctrl, dt=float(dt), t_end=t_end, tableau=HEUN)
+        ys = K.integrate_trajectory(spec, y0, inputs, save=save).y
         errs.append(np.linalg.norm(ys[-1] - ref[-1]))
     slope = np.polyfit(np.log(dts), np.log(errs), 1)[0]
     assert abs(slope - 2.0) < 0.3, (slope, errs)
 
     y0b = K.state_from_epd(jnp.full(4, 30.0), jnp.linspace(-0.5, 0.5, 4), 2.0, 0.0, small.Omega)
     kw = dict(dt=1e-3, t_end=3.0)
-    default = K.integrate_metrics(K.FULL, ctrl, y0b, small, g, **kw)
-    rk4 = K.integrate_metrics(K.FULL, ctrl, y0b, small, g, tableau=K.RK4, **kw)
-    heun = K.integrate_metrics(K.FULL, ctrl, y0b, small, g, tableau=HEUN, **kw)
+    inputs = K.Inputs(small, g)
+    default = K.integrate_metrics(K.Spec(K.FULL, ctrl, **kw), y0b, inputs)
+    rk4 = K.integrate_metrics(K.Spec(K.FULL, ctrl, tableau=K.RK4, **kw), y0b, inputs)
+    heun = K.integrate_metrics(K.Spec(K.FULL, ctrl, tableau=HEUN, **kw), y0b, inputs)
     for name in K.METRICS:
         np.testing.assert_array_equal(default[name], rk4[name], err_msg=name)
     assert np.any(heun["P_end"] != rk4["P_end"])

@@ -17,21 +17,13 @@ from matplotlib.collections import QuadMesh
 
 import kernels as K
 from sweep.cli import build_parser
-from sweep.config import ConfigError, config_from_dict
-from sweep.engine import run_sweep as engine_run
-from sweep.plots import (
-    basin_map,
-    compare_figure,
-    compare_maps,
-    cost_figure,
-    cost_table,
-    facet_maps,
-    maps_figure,
-    open_store,
-    pareto_front,
-    time_history_figure,
-    units_tex,
-)
+from sweep.config import ConfigError, config_from_dict, units_tex
+from sweep.run.execute import run_sweep as engine_run
+from sweep.store import open_store
+from sweep.views.cost import cost_figure, cost_table, pareto_front
+from sweep.views.history import time_history_figure
+from sweep.views.maps import basin_map, compare_maps, facet_maps
+from sweep.views.plots import compare_figure, maps_figure
 
 #: a real sweep of the averaged model: 4 x 4 x 6 x 3 x 2 = 576 points, i0 = 0 the free row
 GRID = {
@@ -140,7 +132,7 @@ def test_compare_at_a_selected_gain(ds, tmp_path):
     )
     head = fig._suptitle.get_text()
     assert "eta = 1 s$^2$ rad$^{-2}$" in head and "i0" not in head.splitlines()[0]
-    from sweep.plots import can_compare
+    from sweep.views.maps import can_compare
 
     assert not can_compare(ds, basin_map(ds, sel=["i0=0"]))
     assert not can_compare(ds, basin_map(ds, x="i0", y="E0"))
@@ -262,7 +254,7 @@ def test_cost_view_per_gain_setting(store, ds, tmp_path):
     free_rate = float(table.success_rate.sel(i0=0.0, eta=0.05))
     assert any(ln.get_linestyle() == "--" and ln.get_ydata()[0] == free_rate for ln in ax.lines)
     legend = [t.get_text() for t in fig.legends[0].get_texts()]
-    assert f"free system (i0 = 0, no current): {free_rate:.3f}" in legend
+    assert f"free system (i0 = 0 A, no current): {free_rate:.3f}" in legend
 
 
 def test_pareto_front():
@@ -290,7 +282,7 @@ def test_portrait_cli_and_figure_of_a_known_portrait(tmp_path):
     assert "large magnets: 4 stationary points" in proc.stdout
     assert proc.stdout.count("saddle") == 1
     matplotlib.image.imread(out)
-    from sweep.figures import Portrait, portrait_figure
+    from sweep.views.figures import Portrait, portrait_figure
 
     p = K.model_params(K.PRESETS["large"], 1e-3)
     pt = Portrait.compute(20.0, p, 0.1, 0.0)
@@ -329,7 +321,7 @@ def test_stability_figure_is_the_classification_of_5(tmp_path, capsys):
     assert _handle("stability", CONFIGS / "fig05_open_loop.toml", "-o", out) == 0
     assert "diagonal_saddle   0.11195" in capsys.readouterr().out
     matplotlib.image.imread(out)
-    from sweep.figures import stability_figure
+    from sweep.views.figures import stability_figure
 
     p = K.model_params(K.PRESETS["large"], 1e-3)
     fig = stability_figure(p, i_max=0.3, n=61, magnets="large")
@@ -364,7 +356,7 @@ def test_time_history_with_compare(tmp_path, capsys):
     assert "compared with fig13_antiphase: envelope model" in capsys.readouterr().out
     matplotlib.image.imread(png)
     from sweep.config import load_config
-    from sweep.simulate import other_model_overrides, simulate
+    from sweep.views.simulate import other_model_overrides, simulate
 
     cfg = load_config(CONFIGS / "fig13_antiphase.toml", ["integrator.t_end=4.0"])
     full = xr.load_dataset(tmp_path / "traj.nc", engine="scipy")
@@ -397,7 +389,7 @@ def test_simulate_compare_refuses_nothing_it_can_run_and_writes_only_the_config_
     """Fig. 10's t_end = 11.236 s is no whole number of the averaged step 0.1 s: --compare
     takes the largest step below it that divides t_end."""
     from sweep.config import load_config
-    from sweep.simulate import other_model_overrides
+    from sweep.views.simulate import other_model_overrides
 
     cfg = load_config(CONFIGS / "fig10_open_loop.toml")
     over = other_model_overrides(cfg)
@@ -433,7 +425,7 @@ def test_log_axes_draw_every_cell_around_its_value(ds):
     """A coordinate over two decades (update periods 0.001 ... 1 s) is a log axis, and its
     cell edges are the geometric midpoints: the first cell is drawn, not cut at a negative
     edge."""
-    from sweep.plots import _cell_edges, _is_log
+    from sweep.views.plots import _cell_edges, _is_log
 
     v = np.array([0.001, 0.01, 0.1, 0.3])
     assert _is_log(v) and not _is_log(np.array([1.0, 2.0, 3.0]))

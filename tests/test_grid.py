@@ -11,7 +11,8 @@ from hypothesis import assume, given, settings
 from hypothesis import strategies as st
 from zarr.storage import MemoryStore
 
-from sweep.grid import Grid, check_region, chunk_shape_for
+from sweep.store import Grid, check_region
+from sweep.store.grid import chunk_shape_for
 
 shapes = (
     st.lists(st.integers(1, 13), min_size=1, max_size=6)

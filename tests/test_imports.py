@@ -69,8 +69,8 @@ def test_float64_without_configure_is_an_error_naming_the_fix(tmp_path):
         "p = K.model_params(K.PRESETS['small'])\n"
         "y0 = np.asarray(K.state_from_epd(30.0, 0.02, 3.0, 0.0, float(p.Omega)), np.float64)\n"
         "try:\n"
-        "    K.integrate_metrics(K.FULL, K.Controller('feedback'), y0[:, None], p, {},\n"
-        "                        dt=1e-3, t_end=0.01)\n"
+        "    spec = K.Spec(K.FULL, K.Controller('feedback'), dt=1e-3, t_end=0.01)\n"
+        "    K.integrate_metrics(spec, y0[:, None], K.Inputs(p))\n"
         "except K.PrecisionError as err:\n"
         "    print(err)\n",
         tmp_path,
@@ -105,12 +105,12 @@ def test_sweep_client_imports_no_jax(tmp_path):
     config = REPO / "configs" / "default.toml"
     out = run_python(
         "import sys\n"
-        "import kernels, sweep, sweep.cli, sweep.engine, sweep.tasks\n"
+        "import kernels, sweep, sweep.cli, sweep.run.execute, sweep.run.tasks\n"
         "from pathlib import Path\n"
         "from sweep.cli import build_parser\n"
         "from sweep.config import load_config\n"
-        "from sweep.grid import Grid\n"
-        "from sweep.records import Records, pack\n"
+        "from sweep.store import Grid\n"
+        "from sweep.run.records import Records, pack\n"
         "from sweep.store import create_store\n"
         f"cfg = load_config({str(config)!r})\n"
         "build_parser()\n"
@@ -130,3 +130,43 @@ def test_every_public_kernels_name_resolves():
     missing = [n for n in kernels.__all__ if not hasattr(kernels, n)]
     assert not missing, missing
     assert "integrate_metrics" in kernels.__all__ and "Status" in kernels.__all__
+    assert dir(kernels) == sorted(kernels.__all__)
+
+
+def _defined_names(path: Path) -> set[str]:
+    """The names a module's source binds at its top level itself (not by an import)."""
+    import ast
+
+    names = set()
+    for node in ast.parse(path.read_text(encoding="utf-8")).body:
+        if isinstance(node, ast.FunctionDef | ast.AsyncFunctionDef | ast.ClassDef):
+            names.add(node.name)
+        elif isinstance(node, ast.Assign | ast.AnnAssign):
+            targets = node.targets if isinstance(node, ast.Assign) else [node.target]
+            for t in targets:  # a name, or a tuple of names (A, B = 0, 1)
+                names |= {n.id for n in ast.walk(t) if isinstance(n, ast.Name)}
+    return names
+
+
+def test_public_names_are_the_submodules_all_and_each_module_defines_its_own():
+    """kernels' names come from the submodules' __all__ (read from their sources without
+    importing them, so the list cannot drift from the modules); every submodule declares
+    __all__, and each name in it is one the module defines (not one it imports)."""
+    import importlib
+
+    import kernels
+
+    paths = sorted(p for p in Path(kernels.__file__).parent.glob("_*.py") if p.stem != "__init__")
+    union: list[str] = []
+    for path in paths:
+        module = importlib.import_module(f"kernels.{path.stem}")
+        assert isinstance(getattr(module, "__all__", None), list), f"{path.stem}: no __all__"
+        assert list(kernels._declared(path)) == module.__all__, path.stem
+        foreign = set(module.__all__) - _defined_names(path)
+        assert not foreign, f"{path.stem} exports names it does not define: {sorted(foreign)}"
+        for name in module.__all__:
+            assert getattr(kernels, name) is getattr(module, name), name
+        union += module.__all__
+    assert sorted(union) == sorted(kernels.__all__) and len(set(union)) == len(union)
+    eager = {n for m in kernels._EAGER for n in importlib.import_module(f"kernels.{m}").__all__}
+    assert set(kernels._LAZY) == set(union) - eager

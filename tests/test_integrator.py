@@ -38,16 +38,18 @@ def test_rk4_converges_with_order_four(law):
     dts = np.array([0.02, 0.01, 0.005, 0.0025])
     errs = []
     for dt in dts:
-        _, ys = K.integrate_trajectory(
-            K.FULL, ctrl, y0, p, g, dt=float(dt), t_end=t_end, save_dt=t_end
-        )
+        spec = K.Spec(K.FULL, ctrl, dt=float(dt), t_end=t_end)
+        ys = K.integrate_trajectory(spec, y0, K.Inputs(p, g), save=K.SaveAt(dt=t_end)).y
         errs.append(np.linalg.norm(ys[-1] - ref))
     slope = np.polyfit(np.log(dts), np.log(errs), 1)[0]
     assert abs(slope - 4.0) < 0.3, (slope, errs)
 
 
-def _metrics(model, p, y0, g, dt, t_end=20.0, law="feedback", **kw):
-    return K.integrate_metrics(model, K.Controller(law), y0, p, g, dt=dt, t_end=t_end, **kw)
+def _metrics(model, p, y0, g, dt, t_end=20.0, law="feedback", realism=None, **schedule):
+    """integrate_metrics in y0's dtype; ``schedule``: the fields of K.Schedule."""
+    spec = K.Spec(model, K.Controller(law), dt=dt, t_end=t_end, dtype=y0.dtype)
+    loop = K.Loop(realism=realism)
+    return K.integrate_metrics(spec, y0, K.Inputs(p, g), schedule=K.Schedule(**schedule), loop=loop)
 
 
 @pytest.mark.parametrize("smoothing", K.FRICTION_SMOOTHINGS)
@@ -99,8 +101,8 @@ def test_algebraic_smooth_sign_keeps_the_labels_of_tanh(small):
 
 
 def test_friction_smoothing_of_the_config_reaches_the_integrator():
-    from sweep.batch import Problem, evaluate_points
     from sweep.config import config_from_dict
+    from sweep.run.batch import Problem, evaluate_points
 
     base = {"integrator": {"t_end": 1.0}, "control": {"law": "feedback"}}
     pts = {k: np.array(v) for k, v in dict(E0=[30.0, 12.0], P0=[0.02, 0.4], Delta0=[3.1, 1.0],
@@ -125,6 +127,54 @@ def _mixed_batch(p):
     i0 = jnp.array([0.35, 0.03, 0.1, 0.35, 0.35, 20.0, 0.0, 0.35])
     y0 = K.state_from_epd(E0, P0, D0, 0.0, p.Omega)
     return y0, K.Gains(i0=i0, eta=0.2)
+
+
+def test_a_spec_is_one_hashable_record_and_equal_specs_compile_once(small):
+    """Specs built from equal parts are equal and hash alike (a jit static argument); a second
+    call with an equal spec, and a call with another horizon, compile nothing new; a
+    horizon that is not whole steps is refused when the spec is built."""
+    from kernels import _integrate as I
+
+    def spec(t_end=2.0):
+        return K.Spec(K.FULL, K.Controller("feedback_decay"), dt=1e-3, t_end=t_end)
+
+    assert spec() == spec() and hash(spec()) == hash(spec()) and spec() != spec(3.0)
+    assert spec().metrics == tuple(K.METRICS.values()) and spec().dtype == "float64"
+    assert spec().program == spec(3.0).program
+    y0, g = _mixed_batch(small)
+    first = K.integrate_metrics(spec(), y0, K.Inputs(small, g))
+    sizes = (I._init._cache_size(), I._advance._cache_size(), I._take_lanes._cache_size())
+    again = K.integrate_metrics(spec(), y0, K.Inputs(small, g))
+    K.integrate_metrics(spec(3.0), y0, K.Inputs(small, g))
+    assert (I._init._cache_size(), I._advance._cache_size(), I._take_lanes._cache_size()) == sizes
+    for name in K.METRICS:
+        np.testing.assert_array_equal(again[name], first[name], err_msg=name)
+    with pytest.raises(ValueError, match="whole multiple of dt"):
+        spec(2.0005)
+
+
+def test_one_trajectory_entry_saves_the_currents_on_request(small):
+    """integrate_trajectory of the ideal loop: the states do not depend on SaveAt.currents,
+    which adds the law's currents on the saved states; a realistic loop always returns the
+    currents its plant carried, an ideal Loop() is the ideal program."""
+    spec = K.Spec(K.FULL, K.Controller("feedback"), dt=1e-3, t_end=1.0)
+    inputs = K.Inputs(small, K.Gains(i0=0.35))
+    y0 = K.FULL.from_epd(30.0, 0.02, 3.1, small)
+    plain = K.integrate_trajectory(spec, y0, inputs, save=K.SaveAt(dt=0.1))
+    assert plain.currents is None and plain.y.shape == (11, 4)
+    np.testing.assert_array_equal(plain.t, np.arange(11) * 0.1)
+    both = K.integrate_trajectory(spec, y0, inputs, save=K.SaveAt(dt=0.1, currents=True))
+    ideal = K.integrate_trajectory(spec, y0, inputs, save=K.SaveAt(dt=0.1), loop=K.Loop())
+    np.testing.assert_array_equal(both.y, plain.y)
+    np.testing.assert_array_equal(ideal.y, plain.y)
+    series = K.trajectory_series(spec, plain, inputs)
+    np.testing.assert_allclose(both.currents, np.stack([series["i1"], series["i2"]], 1), 0, 1e-15)
+    held = K.integrate_trajectory(
+        spec, y0, inputs, save=K.SaveAt(dt=0.1), loop=K.Loop(realism=K.Realism(update_every=7))
+    )
+    assert held.currents.shape == (11, 2) and not np.array_equal(held.y, plain.y)
+    with pytest.raises(ValueError, match="whole multiple of save_dt"):
+        K.integrate_trajectory(spec, y0, inputs, save=K.SaveAt(dt=0.3))
 
 
 def test_early_exit_and_compaction_change_no_metric(small):
@@ -175,9 +225,8 @@ def test_steps_per_iteration_change_no_metric(small, realistic):
     end, where every lane must be inactive) the metrics are those of the one-step reference
     loop bit for bit, in the ideal loop and in the realistic loop (held commands, encoder,
     velocity filter and coil states: controller memory that a step not taken must keep)."""
-    from kernels import _integrate as I
-
-    assert I.STEPS_PER_ITERATION > 1  # the default path is the unrolled one
+    default = K.Schedule().steps_per_iteration
+    assert default > 1  # the default path is the unrolled one
     y0, g = _mixed_batch(small)
     rng = np.random.default_rng(11)
     y = jnp.concatenate([y0, y0 * (1.0 + 0.01 * rng.standard_normal(y0.shape))], axis=1)
@@ -187,7 +236,7 @@ def test_steps_per_iteration_change_no_metric(small, realistic):
         rz = K.Realism(update_every=7, encoder_step=2e-4, velocity_filter=5e-3, coil_L=0.02)
     kw = dict(dt=1e-3, t_end=6.0, law="feedback_decay", realism=rz)
     ref = _metrics(K.FULL, small, y, gg, early_exit=False, **kw)
-    for unroll in (I.STEPS_PER_ITERATION, 3):
+    for unroll in (default, 3):
         got = _metrics(K.FULL, small, y, gg, segment_steps=299, block_lanes=8,
                        steps_per_iteration=unroll, **kw)  # fmt: skip
         for name in K.METRICS:
@@ -273,8 +322,12 @@ def test_target_one_mirrors_target_two(small):
     swapped = small._replace(zeta1=small.zeta2, zeta2=small.zeta1)
     g = K.Gains(i0=0.35)
     kw = dict(dt=1e-3, t_end=20.0)
-    m2 = K.integrate_metrics(K.FULL, K.Controller("feedback", target=2), y2, small, g, **kw)
-    m1 = K.integrate_metrics(K.FULL, K.Controller("feedback", target=1), y1, swapped, g, **kw)
+    m2 = K.integrate_metrics(
+        K.Spec(K.FULL, K.Controller("feedback", target=2), **kw), y2, K.Inputs(small, g)
+    )
+    m1 = K.integrate_metrics(
+        K.Spec(K.FULL, K.Controller("feedback", target=1), **kw), y1, K.Inputs(swapped, g)
+    )
     assert m2["success"][0] and m1["success"][0]
     assert m1["t_reach"][0] == pytest.approx(m2["t_reach"][0], rel=1e-3)
     assert m1["P_max"][0] == pytest.approx(-m2["P_min"][0], abs=1e-6)
@@ -314,19 +367,19 @@ def test_tableau_invariants_are_checked():
 def test_control_law_values(small):
     """(19), (22), (24) and the target mirror, evaluated at known inputs."""
     g = K.Gains(i0=0.35, eta=0.2, A=0.001, B=0.055, tk=40.0)
-    E, P, Q = 30.0, 0.1, -0.8
+    obs = K.Observation(E=30.0, P=0.1, Q=-0.8)
     p = small
-    i1, i2 = K.Controller("feedback").currents(1.0, E, P, Q, g, p)
+    i1, i2 = K.Controller("feedback").currents(1.0, obs, g, p)
     assert (float(i1), float(i2)) == pytest.approx((0.35 * 0.8, -0.35 * 0.8))
-    i1, i2 = K.Controller("feedback_decay").currents(1.0, E, P, Q, g, p)
+    i1, i2 = K.Controller("feedback_decay").currents(1.0, obs, g, p)
     decay = 1.0 - np.exp(-0.2 * 30.0)
     assert (float(i1), float(i2)) == pytest.approx((0.28 * decay, -0.28 * decay))
     c = 0.001 + 0.055 * np.sin(np.pi * 10.0 / 40.0) ** 2
-    i1, i2 = K.Controller("open_loop", coils="opposite").currents(10.0, E, P, Q, g, p)
+    i1, i2 = K.Controller("open_loop", coils="opposite").currents(10.0, obs, g, p)
     assert (float(i1), float(i2)) == pytest.approx((c, -c))
-    i1, i2 = K.Controller("open_loop", coils="first").currents(10.0, E, P, Q, g, p)
+    i1, i2 = K.Controller("open_loop", coils="first").currents(10.0, obs, g, p)
     assert (float(i1), float(i2)) == pytest.approx((c, 0.0))
-    i1, i2 = K.Controller("open_loop", coils="first", target=1).currents(10.0, E, P, Q, g, p)
+    i1, i2 = K.Controller("open_loop", coils="first", target=1).currents(10.0, obs, g, p)
     assert (float(i1), float(i2)) == pytest.approx((0.0, c))
-    i1, i2 = K.Controller("none").currents(10.0, E, P, Q, g, p)
+    i1, i2 = K.Controller("none").currents(10.0, obs, g, p)
     assert float(i1) == 0.0 and float(i2) == 0.0

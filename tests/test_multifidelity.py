@@ -15,14 +15,14 @@ import pytest
 import xarray as xr
 from _sweep_cli import run_sweep as sweep_cli
 
-from sweep.batch import evaluate_points
 from sweep.config import ConfigError, load_config
-from sweep.engine import run_sweep
-from sweep.entropy import basin_entropy
-from sweep.grid import Grid
-from sweep.multifidelity import FULL, Rule
-from sweep.pointwork import evaluate_batch, pad_width
-from sweep.records import Records, pack
+from sweep.run.batch import evaluate_points
+from sweep.run.execute import run_sweep
+from sweep.run.points import evaluate_batch, pad_width
+from sweep.run.records import Records, pack
+from sweep.store import Grid
+from sweep.trust.entropy import basin_entropy
+from sweep.trust.multifidelity import FULL, Rule
 
 CONFIG = """\
 [model]
@@ -122,7 +122,7 @@ def _same(a: Path, b: Path) -> None:
 
 def _epoch(store: Path) -> str:
     """The store's epoch: the test commits as the run that owns the store would."""
-    from sweep.fencing import commit_lock, read_epoch
+    from sweep.store import commit_lock, read_epoch
 
     with commit_lock(store) as fd:
         return read_epoch(fd)
@@ -130,7 +130,7 @@ def _epoch(store: Path) -> str:
 
 def _drop(store: Path, grid: Grid, names, chunks) -> None:
     """Delete the chunk files of ``names`` in ``chunks`` (what a run had not committed)."""
-    from sweep.fencing import chunk_file
+    from sweep.store import chunk_file
 
     for c in chunks:
         for name in names:
@@ -141,8 +141,7 @@ def test_resume_in_the_full_pass_is_identical(stores, work, client):
     """The state a run leaves when killed after a checkpoint of its full pass: every
     averaged chunk committed, half of the full-model points committed (their metrics and
     decided_by = full), the others still holding the averaged values, no chunk final."""
-    from sweep.fencing import write_chunk_fenced
-    from sweep.store import open_group
+    from sweep.store import open_group, write_chunk_fenced
 
     store = work / "resume_full.zarr"
     shutil.copytree(stores["multifidelity"], store)
@@ -261,7 +260,7 @@ def test_dead_lane_padding_changes_no_value(work):
 
 
 def test_certify_recomputes_each_point_with_the_model_that_decided_it(stores, work, client):
-    from sweep.certify import run_certify
+    from sweep.trust.certify import run_certify
 
     store = work / "certify_mf.zarr"
     shutil.copytree(stores["multifidelity"], store)

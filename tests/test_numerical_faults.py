@@ -11,8 +11,8 @@ import pytest
 import xarray as xr
 
 from sweep import cli
-from sweep.batch import evaluate_points
 from sweep.config import load_config
+from sweep.run.batch import evaluate_points
 from sweep.store import DONE, variables
 
 BLOW_UP = """\
@@ -53,10 +53,11 @@ def test_blow_ups_end_with_their_status_and_leave_neighbours_alone(blown):
     ds = xr.open_zarr(blown / "b.zarr")
     raw = xr.open_zarr(blown / "b.zarr", mask_and_scale=False)  # fill values as stored
     assert ds.done.values.all()
-    status = ds.status.values
-    assert np.all(status[..., 2] == 2), "1e30 A leaves the model's validity at once"
-    assert np.all(status[..., 3] == 1), "1e300 A makes the state non-finite"
-    assert ds.success.values[..., 2:].sum() == 0
+    assert tuple(ds.dims) == ("E0", "P0", "Delta0", "A", "B", "tk")  # the open loop's gains
+    status = ds.status
+    assert np.all(status.isel(A=2).values == 2), "1e30 A leaves the model's validity at once"
+    assert np.all(status.isel(A=3).values == 1), "1e300 A makes the state non-finite"
+    assert ds.success.isel(A=slice(2, None)).values.sum() == 0
     # each chunk holds all four A values: the ordinary points are what they are alone
     cfg = load_config(blown / "b.toml")
     coords = cfg.grid_coords()
@@ -67,7 +68,8 @@ def test_blow_ups_end_with_their_status_and_leave_neighbours_alone(blown):
         if name == DONE:
             continue
         want = np.asarray(alone[name]).astype(dtype).reshape(shape)
-        np.testing.assert_array_equal(raw[name].values[..., :2], want, err_msg=name, strict=True)
+        got = raw[name].isel(A=slice(0, 2)).values
+        np.testing.assert_array_equal(got, want, err_msg=name, strict=True)
     for name in FLOATS:  # nothing infinite anywhere: means are finite where defined
         values = ds[name].values
         assert not np.isinf(values).any(), name

@@ -21,7 +21,7 @@ from _sweep_cli import CONFIGS
 
 import kernels as K
 from sweep.config import load_config
-from sweep.simulate import simulate, simulate_metrics
+from sweep.views.simulate import simulate, simulate_metrics
 
 #: relative tolerance of a measured time: catches a 5 % change, 30x the numerical change
 TIME = 0.01

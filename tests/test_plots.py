@@ -13,7 +13,8 @@ from _sweep_cli import run_sweep, tree
 import kernels as K
 from sweep.cli import build_parser
 from sweep.config import ConfigError, config_from_dict, dim_attrs
-from sweep.plots import basin_map, basin_map_figure
+from sweep.views.maps import basin_map
+from sweep.views.plots import basin_map_figure
 
 COORDS = {
     "E0": np.array([5.0, 15.0, 25.0, 35.0]),

@@ -19,7 +19,8 @@ import xarray as xr
 from _sweep_cli import run_sweep, tree
 from test_plots import make_store_dataset
 
-from sweep.plots import basin_map, basin_map_figure, map_notes
+from sweep.views.maps import basin_map, map_notes
+from sweep.views.plots import basin_map_figure
 
 
 def _title(fig) -> str:

@@ -84,8 +84,8 @@ def test_topology_changes_are_bracketed(large):
     """The saddle/local-mode pair is born between 0.06 and 0.07 A and the antiphase focus
     annihilates with the saddle between 0.12 and 0.13 A (E = 20, i2 = 0): the counts on
     either side of each bisected current differ as stated."""
-    birth = K.count_change_current(E20, large, (1.0, 0.0), 0.0, 0.1)
-    death = K.count_change_current(E20, large, (1.0, 0.0), 0.1, 0.2)
+    birth = K.count_change_current(E20, large, (1.0, 0.0), (0.0, 0.1))
+    death = K.count_change_current(E20, large, (1.0, 0.0), (0.1, 0.2))
     assert 0.06 < birth < 0.07 and 0.12 < death < 0.13
 
     def count(i1):
@@ -94,24 +94,24 @@ def test_topology_changes_are_bracketed(large):
     assert (count(birth - 1e-3), count(birth + 1e-3)) == (2, 4)
     assert (count(death - 1e-3), count(death + 1e-3)) == (4, 2)
     with pytest.raises(ValueError, match="bracket"):
-        K.count_change_current(E20, large, (1.0, 0.0), 0.0, 0.05)
+        K.count_change_current(E20, large, (1.0, 0.0), (0.0, 0.05))
 
 
 def test_inphase_stability_switch_and_split_follow_21(large, small):
     """The inphase focus turns stable where the damping of (21) changes sign, within 2 %
     (the point is displaced from (0, 0) by the unequal friction), and splits into a saddle
     and two local modes where the stiffness of (21) vanishes, within 2 %."""
-    switch = K.stability_change_energy(large, 0.0, 0.0, (0.0, 0.0), 20.0, 46.5)
+    switch = K.stability_change_energy(large, 0.0, 0.0, (0.0, 0.0), (20.0, 46.5))
     assert switch == pytest.approx(float(K.inphase_damping_threshold(large)) ** 2, rel=0.02)
     for p in (large, small):
-        split = K.count_change_energy(p, 0.0, 0.0, 30.0, 80.0)
+        split = K.count_change_energy(p, 0.0, 0.0, (30.0, 80.0))
         Es = np.linspace(30.0, 80.0, 5001)
         stiff = np.asarray(K.linearized_coefficients(Es, p, 0.0, 0.0, "inphase").stiffness)
         root = Es[np.flatnonzero(stiff < 0)[0]]
         assert split == pytest.approx(root, rel=0.02)
     # small magnets: (21)'s damping changes sign only above the split: never a stable focus
     assert float(K.inphase_damping_threshold(small)) ** 2 > K.count_change_energy(
-        small, 0, 0, 30, 80
+        small, 0, 0, (30, 80)
     )
 
 
@@ -134,7 +134,7 @@ def test_classify_jacobian(jac, kind, stability):
 def test_frozen_flow_matches_scipy(large):
     """RK4 of the frozen-E field against scipy's DOP853 on (17) directly."""
     D0, P0 = np.array([3.0, 1.0, 0.2]), np.array([0.1, -0.3, 0.5])
-    r = K.frozen_flow(D0, P0, E20, large, 0.05, -0.05, t_end=5.0, dt=0.005)
+    r = K.frozen_flow((D0, P0), E20, large, (0.05, -0.05), t_end=5.0, dt=0.005)
 
     rhs = jax.jit(
         lambda x: K.epd_rhs(0.0, jnp.stack([E20 + 0 * x[0], x[1], x[0]]), large, 0.05, -0.05)
@@ -156,13 +156,13 @@ def test_linearized_trajectory_matches_scipy(small):
     t = np.linspace(0.0, 4.0, 401)
     E = 30.0 * np.exp(-0.1 * t)
     i1 = 0.001 + 0.4 * np.sin(np.pi * t / 11.236) ** 2
-    P = np.asarray(K.linearized_trajectory(t, E, i1, -i1, small, "antiphase", 0.02, 0.0))
+    P = np.asarray(K.linearized_trajectory(t, E, (i1, -i1), small, "antiphase", (0.02, 0.0)))
 
     @jax.jit
     def rhs(s, y):
         e = 30.0 * jnp.exp(-0.1 * s)
         a = 0.001 + 0.4 * jnp.sin(jnp.pi * s / 11.236) ** 2
-        return K.linearized_rhs(0.0, y, e, small, a, -a, "antiphase")
+        return K.linearized_rhs(0.0, y, K.linearized_coefficients(e, small, a, -a, "antiphase"))
 
     def f(s, y):
         return np.asarray(rhs(s, jnp.asarray(y)))

@@ -13,8 +13,8 @@ import pytest
 from scipy.integrate import solve_ivp
 
 import kernels as K
-from sweep.batch import evaluate_points
 from sweep.config import ConfigError, config_from_dict
+from sweep.run.batch import evaluate_points
 
 BASE = {
     "control": {"law": "feedback_decay", "i0": 0.35, "eta": 0.2},
@@ -173,10 +173,10 @@ def test_zero_order_hold_holds_the_command_between_updates(small):
     ctrl = K.Controller("feedback")
     y0 = K.FULL.from_epd(30.0, 0.02, 3.1, small)
     m = 37
-    _t, _, cur = K.integrate_loop_trajectory(
-        K.FULL, ctrl, y0, small, {"i0": 0.35}, dt=1e-3, t_end=2.0, save_dt=1e-3,
-        realism=K.Realism(update_every=m),
-    )  # fmt: skip
+    cur = K.integrate_trajectory(
+        K.Spec(K.FULL, ctrl, dt=1e-3, t_end=2.0), y0, K.Inputs(small, {"i0": 0.35}),
+        save=K.SaveAt(dt=1e-3), loop=K.Loop(realism=K.Realism(update_every=m)),
+    ).currents  # fmt: skip
     jumps = np.flatnonzero(np.any(np.diff(cur, axis=0) != 0, axis=1)) + 1
     assert len(jumps) > 20 and np.all(jumps % m == 0)
     assert np.all(np.abs(cur[:, 0] + cur[:, 1]) == 0)  # i2 = -i1 as the law says
@@ -189,9 +189,9 @@ def test_coil_current_follows_the_first_order_lag(small):
     L, R = 22e-3, float(small.R)
     ctrl = K.Controller("open_loop", coils="first")
     y0 = K.FULL.from_epd(20.0, 0.0, 1.0, small)
-    t, _, cur = K.integrate_loop_trajectory(
-        K.FULL, ctrl, y0, small, {"A": A, "B": B, "tk": tk}, dt=2.5e-4, t_end=0.5,
-        save_dt=2.5e-4, realism=K.Realism(coil_L=L),
+    t, _, cur = K.integrate_trajectory(
+        K.Spec(K.FULL, ctrl, dt=2.5e-4, t_end=0.5), y0, K.Inputs(small, {"A": A, "B": B, "tk": tk}),
+        save=K.SaveAt(dt=2.5e-4), loop=K.Loop(realism=K.Realism(coil_L=L)),
     )  # fmt: skip
 
     def rate(tt, i):
@@ -238,7 +238,7 @@ def test_swept_realism_values_per_lane_equal_their_uniform_runs():
 
 
 def test_simulate_shows_the_held_currents():
-    from sweep.simulate import simulate
+    from sweep.views.simulate import simulate
 
     cfg = _cfg({"update_period": 0.1}, integrator={"t_end": 2.0}, simulate={"save_dt": 0.01})
     ds = simulate(cfg)

@@ -19,7 +19,7 @@ from _sweep_cli import CONFIGS, REPO, run_sweep
 import kernels as K
 from sweep import cli
 from sweep.config import Config, Spread, load_config
-from sweep.reference import section_model
+from sweep.config.reference import section_model
 
 REFERENCE = REPO / "docs" / "CONFIG.md"
 

@@ -11,10 +11,11 @@ import pytest
 import xarray as xr
 from _sweep_cli import run_sweep as sweep_cli
 
-from sweep.batch import evaluate_points
 from sweep.config import load_config
-from sweep.engine import run_sweep, status_text
-from sweep.refine import boundary_points, fine_axis, quadtree, run_refine
+from sweep.run.batch import evaluate_points
+from sweep.run.execute import run_sweep
+from sweep.run.status import status_text
+from sweep.trust.refine import boundary_points, fine_axis, quadtree, run_refine
 
 #: the averaged model over (E0, i0) at P0 = 0 (of two), Delta0 = 1 rad: one curved boundary, success
 #: at small E0 or large i0 (checked on a 33 x 33 grid when the test was written)

@@ -45,7 +45,7 @@ from _procs import (
 )
 
 from sweep.config import load_config
-from sweep.fencing import chunk_file
+from sweep.store import chunk_file
 
 SAVED = re.compile(
     r"^sweep run: interrupted: (\d+) of 48 chunks saved; run the same command to resume$"
@@ -256,11 +256,12 @@ def test_damage_is_reported_by_chunk_and_repaired_exactly(work, ref, finished, t
 def test_a_failed_or_killed_creation_leaves_nothing(work, ref, tmp_path, monkeypatch):
     import errno
 
-    from sweep import cli, store
+    from sweep import cli
+    from sweep.store import template
 
     shutil.copy(work / "small.toml", tmp_path / "small.toml")
     target = tmp_path / "new.zarr"
-    real = store.write_template
+    real = template.write_template
 
     def disk_full(folder, *a, **kw):  # half the template, then ENOSPC
         real(folder, *a, **kw)
@@ -268,7 +269,7 @@ def test_a_failed_or_killed_creation_leaves_nothing(work, ref, tmp_path, monkeyp
             p.unlink()
         raise OSError(errno.ENOSPC, "No space left on device (injected)")
 
-    monkeypatch.setattr(store, "write_template", disk_full)
+    monkeypatch.setattr(template, "write_template", disk_full)
     rc = cli.main(["run", str(tmp_path / "small.toml"), "-o", str(target), "-q"])
     monkeypatch.undo()
     assert rc == 1
@@ -302,16 +303,15 @@ def test_a_failed_or_killed_creation_leaves_nothing(work, ref, tmp_path, monkeyp
 
 KILLED_CREATION = """
 import os, signal, sys
-from sweep import store
 from sweep.config import load_config
-from sweep.grid import Grid
-real = store.write_template
+from sweep.store import Grid, template
+real = template.write_template
 def half_and_die(folder, *a, **kw):
     real(folder, *a, **kw)
     os.kill(os.getpid(), signal.SIGKILL)
-store.write_template = half_and_die
+template.write_template = half_and_die
 cfg = load_config(sys.argv[1])
-store.create_new_store(sys.argv[2], cfg, Grid.from_config(cfg), "small.toml", "0" * 32)
+template.create_new_store(sys.argv[2], cfg, Grid.from_config(cfg), "small.toml", "0" * 32)
 """
 
 

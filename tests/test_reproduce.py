@@ -18,8 +18,9 @@ from test_paper_cases import FIG13, TIME
 import kernels as K
 from sweep.cli import build_parser
 from sweep.config import ConfigError, load_config
-from sweep.reproduce import ERRATA, FIGURES, reproduce, write_report
-from sweep.simulate import simulate, simulate_metrics
+from sweep.views.paper import ERRATA, FIGURES
+from sweep.views.reproduce import reproduce, write_report
+from sweep.views.simulate import simulate, simulate_metrics
 
 CAP = 13.0  # s: past every localization of Figs. 5 and 13
 

@@ -13,10 +13,10 @@ import xarray as xr
 from _sweep_cli import CONFIGS, run_sweep
 
 import kernels as K
-from sweep.batch import Problem, gains, rig_params, thresholds
 from sweep.cli import build_parser
 from sweep.config import ConfigError, load_config
-from sweep.simulate import simulate, write_dataset
+from sweep.run.batch import Problem, gains, rig_params, thresholds
+from sweep.views.simulate import simulate, write_dataset
 
 SHORT = ["--set", "integrator.t_end=5.0"]
 SERIES = ("phi1", "v1", "phi2", "v2", "E", "P", "Q", "Delta", "i1", "i2")
@@ -82,14 +82,9 @@ def test_metrics_equal_integrate_metrics(antiphase):
     p = K.model_params(rig_params(cfg), cfg.model.friction_eps)
     y0 = K.state_from_epd(30.0, 0.02, math.pi - 0.001, 0.0, p.Omega)[:, None]
     ref = K.integrate_metrics(
-        prob.model,
-        prob.controller,
+        K.Spec(prob.model, prob.controller, dt=1e-3, t_end=5.0),
         y0,
-        p,
-        gains(cfg),
-        dt=1e-3,
-        t_end=5.0,
-        thresholds=thresholds(cfg),
+        K.Inputs(p, gains(cfg), thresholds(cfg)),
     )
     with xr.open_dataset(nc, engine="scipy") as ds:
         for k, m in K.METRICS.items():  # as read from a store: a declared fill value is NaN
@@ -176,7 +171,7 @@ def test_refuses_to_replace_a_folder_that_is_not_a_trajectory(tmp_path):
 def test_default_save_dt_follows_a_coarser_model_step(tmp_path):
     """save_dt left at its default (0.01 s) becomes the averaged model's step; given
     explicitly, a value that is not a whole number of steps is refused naming the key."""
-    from sweep.simulate import check_simulate, save_dt_of
+    from sweep.views.simulate import check_simulate, save_dt_of
 
     path = tmp_path / "case.toml"
     path.write_text("[simulate]\nE0 = 30.0\nP0 = 0.02\nDelta0 = 3.14\n")

@@ -24,10 +24,9 @@ import xarray as xr
 from _sweep_cli import REPO, run_sweep, tree
 
 from sweep.config import load_config
-from sweep.engine import run_sweep as engine_run
-from sweep.grid import Grid
-from sweep.point import store_point
-from sweep.store import open_group, variables
+from sweep.run.execute import run_sweep as engine_run
+from sweep.store import Grid, open_group, variables
+from sweep.views.point import store_point
 
 SMALL = """\
 [model]
@@ -168,7 +167,7 @@ def test_point_simulates_the_grid_point_with_its_gains(work, ds):
     img = matplotlib.image.imread(work / "p.png")
     assert img[..., :3].std() > 0.05
 
-    from sweep.plots import time_history_figure
+    from sweep.views.history import time_history_figure
 
     with xr.open_dataset(work / "p.nc", engine="scipy") as t:
         title = time_history_figure(t)._suptitle.get_text()

@@ -1,4 +1,4 @@
-"""Parameter uncertainty ([uncertainty], sweep.robust): the counter-based draws, the Wilson
+"""Parameter uncertainty ([uncertainty], sweep.run.lanes): the counter-based draws, the Wilson
 interval, zero spread against the nominal sweep value for value, the nominal-observer
 semantics, the store schema, `sweep status` and `sweep plot`, and determinism over chunks,
 workers, a kill and resume, and seeds."""
@@ -20,12 +20,12 @@ import xarray as xr
 from scipy.stats import binom
 
 import kernels as K
-from sweep.batch import evaluate_points
 from sweep.config import ConfigError, config_from_dict, load_config
-from sweep.engine import run_sweep, status_text
-from sweep.grid import Grid
-from sweep.robust import AGGREGATES, aggregate, draw_index, sample_field, standard_draws, wilson
-from sweep.store import read_done
+from sweep.run.batch import evaluate_points
+from sweep.run.execute import run_sweep
+from sweep.run.lanes import AGGREGATES, aggregate, draw_index, sample_field, standard_draws, wilson
+from sweep.run.status import status_text
+from sweep.store import Grid, read_done
 
 REPO = Path(__file__).resolve().parents[1]
 
@@ -47,8 +47,8 @@ KAT = [
 def test_philox_matches_the_random123_known_answers_in_numpy_and_jax(ctr, key, out):
     import jax.numpy as jnp
 
-    assert tuple(int(w) for w in K.philox4x32(*ctr, *key, np)) == out
-    assert tuple(int(w) for w in K.philox4x32(*ctr, *key, jnp)) == out
+    assert tuple(int(w) for w in K.philox4x32(ctr, key, np)) == out
+    assert tuple(int(w) for w in K.philox4x32(ctr, key, jnp)) == out
 
 
 def test_numpy_and_jax_draw_the_same_bits_and_uniforms():
@@ -58,8 +58,8 @@ def test_numpy_and_jax_draw_the_same_bits_and_uniforms():
 
     rng = np.random.default_rng(0)
     c = [rng.integers(0, 2**32, 1000, dtype=np.uint64).astype(np.uint32) for _ in range(4)]
-    a = K.philox4x32(*c, 7, 9, np)
-    b = K.philox4x32(*(jnp.asarray(x) for x in c), 7, 9, jnp)
+    a = K.philox4x32(c, (7, 9), np)
+    b = K.philox4x32(tuple(jnp.asarray(x) for x in c), (7, 9), jnp)
     for x, y in zip(a, b, strict=True):
         np.testing.assert_array_equal(x, np.asarray(y))
     np.testing.assert_array_equal(uniform53(a[0], a[1], np), np.asarray(uniform53(b[0], b[1], jnp)))
@@ -95,7 +95,7 @@ def test_draws_have_their_distributions_and_truncation_keeps_values_positive():
     assert abs(np.mean(z < -1.0) - 0.158655) < 0.004  # Phi(-1)
     assert u.min() >= -1.0 and u.max() < 1.0 and abs(u.mean()) < 0.01
     assert abs(u.var() - 1 / 3) < 0.005
-    from sweep.robust import Spread
+    from sweep.config import Spread
 
     spread = Spread(dist="normal", rel=1.0)  # 16 % of the first draws are <= 0
     v = sample_field(1, 5, spread, 4e-3, 1.0, index, sample)
@@ -219,8 +219,8 @@ def test_the_nominal_controller_differs_from_one_that_knows_the_rig():
     )
     assert not np.array_equal(nom["coil_energy"], true["coil_energy"])
     # controller = "true": every lane is simply its sampled rig, integrated as a nominal one
-    from sweep.batch import Problem, thresholds
-    from sweep.robust import sampled_rig
+    from sweep.run.batch import Problem, thresholds
+    from sweep.run.lanes import sampled_rig
 
     cfg = _cfg(uncertainty={"samples": 6, "params": spreads, "controller": "true"})
     prob = Problem.from_config(cfg)
@@ -231,8 +231,8 @@ def test_the_nominal_controller_differs_from_one_that_knows_the_rig():
     p = K.model_params(rig, 1e-3)
     y0 = K.FULL.from_epd(lanes["E0"], lanes["P0"], lanes["Delta0"], p)
     direct = K.integrate_metrics(
-        K.FULL, prob.controller, y0, p, {"i0": 0.35, "eta": 0.2}, dt=1e-3, t_end=4.0,
-        thresholds=thresholds(cfg), metrics=prob.metrics,
+        K.Spec(K.FULL, prob.controller, dt=1e-3, t_end=4.0, metrics=prob.metrics), y0,
+        K.Inputs(p, {"i0": 0.35, "eta": 0.2}, thresholds(cfg)),
     )  # fmt: skip
     for name in ("t_reach", "coil_energy", "success", "P_end"):
         np.testing.assert_array_equal(true[name].reshape(-1), direct[name], err_msg=name)
@@ -424,7 +424,8 @@ def test_status_and_plot_show_the_success_probability(reference, work):
     )  # fmt: skip
     assert r.returncode == 0, r.stderr
     assert png.read_bytes()[:8] == b"\x89PNG\r\n\x1a\n" and png.stat().st_size > 20_000
-    from sweep.plots import basin_map, open_store
+    from sweep.store import open_store
+    from sweep.views.maps import basin_map
 
     m = basin_map(open_store(reference), x="ke_rel", y="none", var="success_prob")
     assert m.y is None and m.band is not None
@@ -513,7 +514,8 @@ def test_draw_index_ignores_the_study_dimensions():
 def test_a_damaged_per_sample_chunk_is_found_and_repaired_to_the_same_store(work, reference):
     import shutil
 
-    from sweep.fencing import array_rank, chunk_file
+    from sweep.store import chunk_file
+    from sweep.store.fencing import array_rank
 
     store = work / "damaged.zarr"
     shutil.copytree(reference, store)

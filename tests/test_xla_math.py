@@ -130,13 +130,14 @@ def test_labels_equal_those_with_xla_exp_on_2048_starts(monkeypatch):
 
     prob = PB.BenchProblem.from_preset(t_end=20.0, dt=1e-3)
     y0, i0, _ = PB.make_points(2048, seed=0, prob=prob)
-    kw = dict(dt=prob.dt, t_end=prob.t_end, thresholds=prob.thresholds())
-    args = (K.Controller("feedback"), jnp.asarray(y0), prob.model_params(),
-            K.Gains(i0=jnp.asarray(i0)))  # fmt: skip
-    ours = K.integrate_metrics(K.FULL, *args, **kw)
+    kw = dict(dt=prob.dt, t_end=prob.t_end)
+    ctrl = K.Controller("feedback")
+    inputs = K.Inputs(prob.model_params(), K.Gains(i0=jnp.asarray(i0)), prob.thresholds())
+    args = (jnp.asarray(y0), inputs)
+    ours = K.integrate_metrics(K.Spec(K.FULL, ctrl, **kw), *args)
     with monkeypatch.context() as m:
         m.setattr(_full, "exp_nonpositive", jnp.exp)
-        xla = K.integrate_metrics(_xla_exp_model(), *args, **kw)
+        xla = K.integrate_metrics(K.Spec(_xla_exp_model(), ctrl, **kw), *args)
     # the patch took effect: the exps differ by an ulp here and there, so do the trajectories
     assert not np.array_equal(ours["E_end"], xla["E_end"])
     a, b = ours["success"].astype(bool), xla["success"].astype(bool)

@@ -42,7 +42,7 @@ def main(argv=None) -> int:
     y0 = K.state_from_epd(E0, rng.uniform(-0.9, 0.9, n), rng.uniform(0, 2 * np.pi, n), 0.0, p.Omega)
     g = K.Gains(i0=jnp.asarray(rng.uniform(0.02, 0.35, n)), eta=0.2)
     ctrl = K.Controller("feedback_decay")
-    kw = dict(dt=1e-3, t_end=t_end)
+    spec, inputs = K.Spec(K.FULL, ctrl, dt=1e-3, t_end=t_end), K.Inputs(p, g)
     variants = {
         "no early exit": dict(early_exit=False),
         "early exit, no compaction": dict(early_exit=True, min_bucket=10**9),
@@ -51,11 +51,11 @@ def main(argv=None) -> int:
     times: dict[str, list[float]] = {k: [] for k in variants}
     results = {}
     for name, opts in variants.items():  # warm-up (compilation) outside the timings
-        results[name] = K.integrate_metrics(K.FULL, ctrl, y0, p, g, **kw, **opts)
+        results[name] = K.integrate_metrics(spec, y0, inputs, schedule=K.Schedule(**opts))
     for _ in range(repeats):
         for name, opts in variants.items():
             t0 = time.perf_counter()
-            K.integrate_metrics(K.FULL, ctrl, y0, p, g, **kw, **opts)
+            K.integrate_metrics(spec, y0, inputs, schedule=K.Schedule(**opts))
             times[name].append(time.perf_counter() - t0)
     ref = results["no early exit"]
     for name, r in results.items():

@@ -27,8 +27,8 @@ def main(argv=None) -> int:
     args = H.parse_args(ap, argv, quick=QUICK, **SIZES)
     n, t_end, repeats = args.points, args.t_end, args.repeats
     H.jax_process()
-    from sweep.batch import evaluate_points
     from sweep.config import config_from_dict
+    from sweep.run.batch import evaluate_points
 
     rng = np.random.default_rng(3)
     pts = {

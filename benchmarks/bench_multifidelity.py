@@ -53,10 +53,10 @@ def _rule_table(cfg_path: Path, sets, averaged, full, cost, tmp: Path, deltas) -
     """The rule variants' share of full-model points, their cost share (full-model steps)
     and their agreement with the full map; the threshold-margin rule's too."""
     sys.path.insert(0, str(H.ROOT))
-    from sweep.basins import axes_of, periodic_dims
     from sweep.config import load_config
-    from sweep.grid import Grid
-    from sweep.multifidelity import Rule
+    from sweep.store import Grid
+    from sweep.trust.basins import axes_of, periodic_dims
+    from sweep.trust.multifidelity import Rule
 
     cfg = load_config(cfg_path, [*sets, "model.kind='multifidelity'"])
     grid = Grid.from_config(cfg)

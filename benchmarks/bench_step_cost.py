@@ -164,17 +164,20 @@ def parts(payload: dict) -> dict:
     y0, i0, _ = PB.make_points(B, 0, prob)
     y = jnp.asarray(y0)
     p, g, th = prob.model_params(), K.Gains(i0=jnp.asarray(i0)), prob.thresholds()
-    kw = dict(dt=dt, t_end=prob.t_end, thresholds=th, early_exit=False)
+    kw = dict(dt=dt, t_end=prob.t_end)
+    inputs, plain = K.Inputs(p, g, th), K.Schedule(early_exit=False)
+
+    def metrics(model, ctrl):
+        return K.integrate_metrics(K.Spec(model, ctrl, **kw), y, inputs, schedule=plain)
+
     runs = {}
     for name, (model, ctrl) in _variants(K, prob).items():
-        runs[name] = lambda m=model, c=ctrl: K.integrate_metrics(m, c, y, p, g, **kw)
+        runs[name] = lambda m=model, c=ctrl: metrics(m, c)
     for name, model in _q_variants(K).items():
-        runs[name] = (lambda m=model: K.integrate_metrics(m, K.Controller("feedback"), y, p, g,
-                                                            **kw))  # fmt: skip
+        runs[name] = lambda m=model: metrics(m, K.Controller("feedback"))
+    rk4 = K.Spec(K.FULL, K.Controller("feedback"), **kw)
     runs["RK4 only"] = lambda: jax.block_until_ready(
-        K.integrate_trajectory(
-            K.FULL, K.Controller("feedback"), y, p, g, dt=dt, t_end=prob.t_end, save_dt=prob.t_end
-        )
+        K.integrate_trajectory(rk4, y, inputs, save=K.SaveAt(dt=prob.t_end)).y
     )
     runs["numba step"] = lambda: PB.numba_prange(y0, i0, prob, early_exit=False)
     first = {name: fn() for name, fn in runs.items()}  # compile
@@ -232,13 +235,13 @@ def early_exit(payload: dict) -> dict:
     log: list[tuple[int, int, int, float]] = []
     inner = I._advance
 
-    def advance(*args, **kw):  # (model, controller, tableau, dt, metrics, width, p, g, th,
-        # carry, n_start, n_stop, n_blocks): blocks of ``width`` lanes, each leaving when decided
-        n0, n1, nb, width = int(args[-3]), int(args[-2]), int(args[-1]), args[5]
+    def advance(prog, block, inputs, carry, window):  # blocks of ``width`` lanes, each
+        # leaving its segment when decided: steps n0..n1-1 of the first nb blocks
+        (n0, n1, nb), width = (int(v) for v in window), block[0]
         c = time.process_time()
-        out = jax.block_until_ready(inner(*args, **kw))
+        out = jax.block_until_ready(inner(prog, block, inputs, carry, window))
         spent = time.process_time() - c
-        carried = [m.name for m in args[4] if m.carried]
+        carried = [m.name for m in prog.metrics if m.carried]
         active = np.asarray(out.core.active)[: nb * width].reshape(nb, width)
         t_stop = np.asarray(out.metrics[carried.index("t_stop")])[: nb * width]
         last = np.rint(t_stop.reshape(nb, width).max(axis=1) / prob.dt).astype(int) - n0
@@ -293,9 +296,9 @@ def compile_cost(payload: dict) -> dict:
     logger = logging.getLogger("jax")
     logger.addHandler(handler)
     logger.setLevel(logging.DEBUG)
-    from sweep.batch import evaluate_points
     from sweep.config import load_config
-    from sweep.grid import Grid
+    from sweep.run.batch import evaluate_points
+    from sweep.store import Grid
 
     cfg = load_config(payload["config"])
     grid = Grid.from_config(cfg)
@@ -319,19 +322,21 @@ def cost(payload: dict) -> dict:
 
     import kernels as K
     from kernels import _integrate as I
+    from kernels import _loop as L
 
     B = 1024
     prob = PB.BenchProblem.from_preset(t_end=1e-3)
     y0, i0, _ = PB.make_points(B, 0, prob)
     ctrl = K.Controller("feedback")
-    records = tuple(K.METRICS.values())
-    p = I._batch_tree(prob.model_params(), B, jnp.float64)
-    g = I._batch_tree(ctrl.gains_of(K.Gains(i0=jnp.asarray(i0))), B, jnp.float64)
-    th = I._batch_tree(prob.thresholds(), B, jnp.float64)
-    c0 = I._init(K.FULL, ctrl, prob.dt, records, jnp.asarray(y0), p, g, th, jnp.int32(B))
+    prog = K.Spec(K.FULL, ctrl, dt=prob.dt, t_end=prob.t_end).program
+    p = L.batch_tree(prob.model_params(), B, jnp.float64)
+    g = L.batch_tree(ctrl.gains_of(K.Gains(i0=jnp.asarray(i0))), B, jnp.float64)
+    th = L.batch_tree(prob.thresholds(), B, jnp.float64)
+    inputs = K.Inputs(p, g, th)
+    c0 = I._init(prog, jnp.asarray(y0), inputs, jnp.int32(B))
 
     def one_step(c):
-        return I._step(K.FULL, ctrl, K.RK4, prob.dt, records, p, g, th, 0, c)
+        return L.step(prog, inputs, 0, c)
 
     out = H.xla_cost(one_step, c0, lanes=B)
     out["clock_ghz"] = H.measure_clock_ghz()

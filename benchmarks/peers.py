@@ -107,7 +107,7 @@ class BenchProblem:
         The peers implement the full model, the ``feedback`` law (22) for target 2, float64:
         a config asking for anything else is a ValueError naming the key.
         """
-        from sweep.batch import rig_params
+        from sweep.run.batch import rig_params
 
         need = {
             "model.kind": (cfg.model.kind, "full"),
@@ -215,20 +215,19 @@ def project(y0, i0, prob: BenchProblem, *, early_exit: bool = True, **kw) -> Pee
     return PeerResult(m["success"].astype(bool), steps, None)
 
 
-def project_metrics(y0, i0, prob: BenchProblem, *, early_exit: bool = True, **kw) -> dict:
+def project_metrics(
+    y0, i0, prob: BenchProblem, *, early_exit: bool = True, metrics=None, **kw
+) -> dict:
+    """The metrics (``metrics``: the records, default all) of ``project``; ``kw``: the
+    fields of ``K.Schedule``."""
     import jax.numpy as jnp
 
+    ctrl = K.Controller("feedback")
     return K.integrate_metrics(
-        K.FULL,
-        K.Controller("feedback"),
+        K.Spec(K.FULL, ctrl, dt=prob.dt, t_end=prob.t_end, metrics=metrics),
         jnp.asarray(y0),
-        prob.model_params(),
-        K.Gains(i0=jnp.asarray(i0)),
-        dt=prob.dt,
-        t_end=prob.t_end,
-        thresholds=prob.thresholds(),
-        early_exit=early_exit,
-        **kw,
+        K.Inputs(prob.model_params(), K.Gains(i0=jnp.asarray(i0)), prob.thresholds()),
+        schedule=K.Schedule(early_exit=early_exit, **kw),
     )
 
 

@@ -21,7 +21,7 @@ test: $(BIN)/.installed
 
 lint: $(BIN)/.installed
 	$(BIN)/ruff check .
-	$(BIN)/ruff format --check .
+	$(BIN)/ruff format --check kernels sweep tests benchmarks scripts
 
 bench: $(BIN)/.installed
 	$(BIN)/python benchmarks/run_all.py

@@ -77,7 +77,7 @@ def bessel_gain_reference(z: Array) -> Array:
 # scipy.special i0e - i1e for z <= 64, the asymptotic series of e^-z I_nu(z) to 1/z^8 beyond),
 # converted to monomials (all |coefficients| < 1.3, so Horner's rule is well conditioned).
 # Its relative error bound on 0 <= z <= 1e8 is asserted by
-# tests/test_params_descriptors.py::test_fast_bessel_gain_error_bound. Horner's single-use
+# tests/kernels/test_params_descriptors.py::test_fast_bessel_gain_error_bound. Horner's single-use
 # chain keeps XLA from re-emitting shared subexpressions (a Clenshaw form of the same
 # polynomial re-emits them in the loop: benchmarks/RESULTS.md L27).
 _HORNER = (

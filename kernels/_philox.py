@@ -4,7 +4,7 @@ arithmetic that numpy and jax.numpy evaluate bit for bit alike.
 A draw is a pure function of its counter and key: no generator state, so a value depends only
 on what it is keyed by (here: seed, grid index, sample index, stream, step), never on the
 order, the batch, the chunk or the process that computes it. ``philox4x32`` is checked
-against the Random123 known-answer vectors (tests/test_uncertainty.py).
+against the Random123 known-answer vectors (tests/studies/test_uncertainty.py).
 
 Streams of the counter word c1 (the sweep's draws and the kernels' noise must never share
 one): ``STREAM_NOISE`` for measurement noise, ``STREAM_RIG + k`` for the k-th rig field

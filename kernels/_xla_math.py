@@ -27,7 +27,7 @@ def divisor_sqrt(x) -> Array:
 # exp(r) = 1 + r + r^2 q(r) on |r| <= ln(2)/2: q of degree 9, a least-squares fit of
 # (expm1(r) - r) / r^2 weighted by r^2 / exp(r) (the relative error it causes in exp) on 4000
 # Chebyshev nodes, residuals in extended precision. Its error bound in ulps against numpy is
-# asserted by tests/test_xla_math.py.
+# asserted by tests/kernels/test_xla_math.py.
 _EXP_Q = (
     0.5000000000000012,
     0.16666666666666483,

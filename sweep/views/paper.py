@@ -75,26 +75,26 @@ ERRATA: tuple[Erratum, ...] = (
         "(4/pi) (Omega^2/E^2) (zeta1 l2 sqrt(l1) - zeta2 l1 sqrt(l2))",
         "(4/pi) (Omega^4/E^2) (...): the printed factor has the unit s, not 1/s, and makes the "
         "friction-driven drift of P Omega^2 = 88 times too weak",
-        "tests/test_averaged.py::test_corrected_17_tracks_full_model_printed_does_not",
+        "tests/kernels/test_averaged.py::test_corrected_17_tracks_full_model_printed_does_not",
     ),
     Erratum(
         "(20)-(21), Bessel functions",
         "I_n = I_n(E/(2 b Omega^2)), n = 1, 2",
         "n = 0, 1: the coefficients use I0 and I1 (the averaged torque is e^-z [I0(z) - I1(z)])",
-        "tests/test_averaged.py::test_linearized_20_21_match_jacobian_of_17",
+        "tests/kernels/test_averaged.py::test_linearized_20_21_match_jacobian_of_17",
     ),
     Erratum(
         "(21), magnetic term of the P coefficient",
         "+ (a beta/(J b^2 Omega^2)) e^-z [(b Omega^2 + E) I1 - E I0] (i1 + i2), as in (20)",
         "the opposite sign: it enters through dDelta/dt exactly like the cubic E/8 term, whose "
         "sign (21) does flip",
-        "tests/test_averaged.py::test_printed_21_magnetic_sign_would_fail",
+        "tests/kernels/test_averaged.py::test_printed_21_magnetic_sign_would_fail",
     ),
     Erratum(
         "sentence after (21)",
         "sqrt(E) > (zeta1 + zeta2)/(2 nu pi), nu undefined",
         "nu is alpha: the damping 2 Omega (2 alpha - Z) of (21) changes sign there",
-        "tests/test_averaged.py::test_inphase_damping_threshold_is_where_21_damping_changes_sign",
+        "tests/kernels/test_averaged.py::test_inphase_damping_threshold_is_where_21_damping_changes_sign",
     ),
 )
 

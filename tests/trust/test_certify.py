@@ -1,0 +1,167 @@
+"""`sweep certify`: a converged setting certifies >= 99 % of the interior cells; a deliberately
+coarse step reports exactly the cells that flip (checked against independent recomputations);
+the `certified` annotation (CF flags, missing where not checked) and a seeded fraction; the
+store still resumes afterwards."""
+
+from __future__ import annotations
+
+from pathlib import Path
+
+import numpy as np
+import pytest
+import xarray as xr
+
+from sweep.config import load_config
+from sweep.run.batch import evaluate_points
+from sweep.run.execute import run_sweep
+from sweep.run.status import status_text
+from sweep.trust.certify import run_certify, summary
+from tests._cli import sweep as sweep_cli
+
+CONFIG = """\
+[model]
+kind = "full"
+magnets = "small"
+
+[control]
+law = "feedback_decay"
+
+[integrator]
+dt = 1e-3
+t_end = 6.0
+
+[grid]
+E0 = [10.0, 20.0, 30.0]
+P0 = [-0.5, 0.0, 0.5]
+Delta0 = {start = 0.0, stop = 6.283185307179586, num = 8, endpoint = false}
+i0 = [0.2, 0.35]
+eta = 0.2
+
+[run]
+chunk_points = 48
+"""
+#: a step 100 times the default: RK4 at 1/7 of the pendulum period (Omega = 9.4 rad/s)
+COARSE = ["integrator.dt=0.1"]
+
+
+@pytest.fixture(scope="module")
+def work(tmp_path_factory) -> Path:
+    d = tmp_path_factory.mktemp("certify")
+    (d / "c.toml").write_text(CONFIG)
+    return d
+
+
+def _points(cfg):
+    coords = cfg.grid_coords()
+    mesh = np.meshgrid(*coords.values(), indexing="ij")
+    return coords, {k: m.reshape(-1) for k, m in zip(coords, mesh, strict=True)}
+
+
+@pytest.fixture(scope="module")
+def converged(work, client):
+    cfg = load_config(work / "c.toml")
+    store = work / "converged.zarr"
+    run_sweep(cfg, store, client=client, quiet=True)
+    return store, run_certify(store, client=client)
+
+
+def test_converged_setting_is_certified_away_from_boundaries(work, client, converged):
+    cfg = load_config(work / "c.toml")
+    store, report = converged
+    assert report.checked == 144
+    assert report.agreement("interior") >= 0.99, report.agreement("interior")
+    assert report.agreement() >= 0.99
+    assert (~report.boundary).sum() >= 50 and report.boundary.sum() >= 10
+    ds = xr.open_zarr(store)
+    c = ds["certified"]
+    assert c.attrs["flag_values"] == [0, 1] and c.attrs["flag_meanings"] == "flipped unchanged"
+    assert "dt = 0.0005 s" in c.attrs["checks"] and "friction_eps = 0.0005" in c.attrs["checks"]
+    assert int(c.notnull().sum()) == 144
+    assert float(ds["t_reach_shift"].max()) < 0.01  # s: t_reach converged to well below a step
+    # the annotations are no part of the run's layout: the store still resumes (nothing to do)
+    again = run_sweep(cfg, store, client=client, quiet=True)
+    assert again.chunks_computed == 0
+    assert "certified        " in status_text(store)
+
+
+def test_a_damaged_annotation_is_reported_and_repaired_without_touching_the_results(
+    work, converged, tmp_path
+):
+    """`certified` is committed chunk by chunk with checksums: a truncated chunk of it is
+    named by `sweep status --verify` (exit 1); `sweep repair` deletes it (those points read
+    as not checked) and computes nothing; every other value of the store stays."""
+    import shutil
+
+    from sweep.store import Grid, chunk_file
+
+    store = tmp_path / "annotated.zarr"
+    shutil.copytree(converged[0], store)
+    grid = Grid.from_config(load_config(work / "c.toml"))
+    before = xr.open_zarr(store, mask_and_scale=False).load()
+    f = chunk_file(store, "certified", grid.block_index(1))
+    f.write_bytes(f.read_bytes()[:-3])
+    r = sweep_cli("status", store, "--verify", cwd=work)
+    assert r.returncode == 1, r.stdout + r.stderr
+    assert "chunk 1 (" in r.stdout and "annotation certified: unreadable" in r.stdout, r.stdout
+    r = sweep_cli("repair", store, cwd=work)
+    assert r.returncode == 0, r.stdout + r.stderr
+    assert "0 damaged chunks recomputed" in r.stdout and "nothing to do" in r.stdout, r.stdout
+    r = sweep_cli("status", store, "--verify", cwd=work)
+    assert r.returncode == 0, r.stdout + r.stderr
+    after = xr.open_zarr(store, mask_and_scale=False).load()
+    region = grid.region(1)
+    for name in before.data_vars:
+        want = before[name].values.copy()
+        if name == "certified":
+            want[region] = 255  # not checked any more
+        np.testing.assert_array_equal(after[name].values, want, err_msg=name)
+
+
+@pytest.fixture(scope="module")
+def coarse(work, client) -> Path:
+    store = work / "coarse.zarr"
+    run_sweep(load_config(work / "c.toml", COARSE), store, client=client, quiet=True)
+    return store
+
+
+def test_coarse_step_reports_the_cells_that_flip(work, client, coarse):
+    cfg = load_config(work / "c.toml", COARSE)
+    report = run_certify(coarse, client=client)
+    # the truth, computed here independently of certify: success at dt and at dt/2
+    coords, pts = _points(cfg)
+    base = evaluate_points(cfg, pts)["success"]
+    half = evaluate_points(load_config(work / "c.toml", ["integrator.dt=0.05"]), pts)["success"]
+    expected = np.flatnonzero(base != half)
+    assert expected.size >= 5
+    np.testing.assert_array_equal(np.flatnonzero(report.flipped["dt/2"]), expected)
+    flipped = report.index[~report.certified]
+    assert set(expected) <= set(flipped)
+    c = xr.open_zarr(coarse)["certified"].values.reshape(-1)
+    np.testing.assert_array_equal(np.flatnonzero(c == 0), flipped)
+    text = summary(report, list(coords), coords)
+    assert f"cells that flip ({flipped.size})" in text
+    assert text.count("with dt/2") == expected.size
+    assert "dt/2 " + str(expected.size) in text
+
+
+def test_cli_certifies_a_seeded_fraction(work, coarse, client):
+    r = sweep_cli("certify", coarse, "--fraction", "0.25", "--seed", "3", cwd=work, timeout=300)
+    assert r.returncode == 0, r.stderr[-3000:]
+    assert "36 points recomputed" in r.stdout and "interior cells" in r.stdout
+    c = xr.open_zarr(coarse)["certified"]
+    assert c.attrs["fraction"] == 0.25 and c.attrs["seed"] == 3
+    picked = np.flatnonzero(c.notnull().values.reshape(-1))
+    assert picked.size == 36
+    # the same seed picks the same points (here in process, on other workers)
+    report = run_certify(coarse, fraction=0.25, seed=3, client=client)
+    np.testing.assert_array_equal(report.index, picked)
+    other = run_certify(coarse, fraction=0.25, seed=4, client=client)
+    assert not np.array_equal(other.index, picked)
+
+
+def test_cli_refuses_bad_input(work, coarse):
+    r = sweep_cli("certify", coarse, "--fraction", "0", cwd=work)
+    assert r.returncode == 2 and "allowed 0 < F <= 1" in r.stderr
+    r = sweep_cli("certify", work / "nothing.zarr", cwd=work)
+    assert r.returncode == 2 and "does not exist" in r.stderr
+    assert r.stderr.strip().count("\n") == 0

@@ -46,10 +46,18 @@ class Case:
     damaged: str = "t_reach"
 
 
+def chunk_paths(store: Path, name: str) -> list[Path]:
+    """The chunk files of variable ``name`` of ``store`` on disk, sorted (none before it
+    exists): every file of its folder but its ``zarr.json``, whatever the key encoding."""
+    folder = store / name
+    if not folder.is_dir():
+        return []
+    return sorted(p for p in folder.rglob("*") if p.is_file() and p.name != "zarr.json")
+
+
 def chunk_files(store: Path, name: str) -> int:
-    """The chunk files variable ``name`` of ``store`` has on disk (0 before it exists)."""
-    folder = store / name / "c"
-    return sum(1 for p in folder.rglob("*") if p.is_file()) if folder.is_dir() else 0
+    """How many chunk files variable ``name`` of ``store`` has on disk."""
+    return len(chunk_paths(store, name))
 
 
 def values_of(store: Path) -> dict[str, np.ndarray]:
@@ -137,8 +145,9 @@ class StoreContract:
 
         # finished: a rerun has nothing to do and changes no file
         before = snapshot(store)
-        r = sweep(*args, cwd=case.folder)
+        r = sweep(*args[:-1], cwd=case.folder)  # without -q: it says so
         assert r.returncode == 0, r.stdout + r.stderr
+        assert "nothing to do" in r.stdout, r.stdout
         assert snapshot(store) == before
 
     def test_a_damaged_chunk_is_found_and_repaired_to_the_undisturbed_store(
@@ -146,7 +155,7 @@ class StoreContract:
     ):
         store = tmp_path / "damaged.zarr"
         shutil.copytree(case.finished, store)
-        victim = min(p for p in (store / case.damaged / "c").rglob("*") if p.is_file())
+        victim = chunk_paths(store, case.damaged)[0]
         victim.write_bytes(victim.read_bytes()[:-5])  # a write cut short
 
         r = sweep("status", store, "--verify", cwd=tmp_path)

@@ -123,7 +123,7 @@ def main(argv=None) -> int:
         "",
         *rows,
     ]  # fmt: skip
-    publish(args, f"`sweep run` in {len(trees)} checkouts", body, script=__file__,
+    publish(args, f"`sweep run` in {len(trees)} checkouts", body, script="bench_trees.py",
             machine=Machine.current())  # fmt: skip
     return 0
 

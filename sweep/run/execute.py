@@ -70,7 +70,7 @@ from .plan import (
 )
 from .products import Product, product_for
 from .records import Records, pack
-from .workers import make_client, quiet_logs, setup_workers
+from .workers import make_client, quiet_logs
 
 
 @dataclass
@@ -305,6 +305,8 @@ def run_sweep(
         pin = local  # our own LocalCluster: pinned by name; other workers claim cores
         try:
             try:
+                from .worker_plugin import setup_workers  # distributed: once a client runs
+
                 if client is None:
                     client = make_client(scheduler, workers, stack, cfg)
                 setup_workers(client, pin)

@@ -173,7 +173,8 @@ def worker_client(
     """
     from .interrupts import Interrupted, ignoring_signals, signal_number
     from .plan import check_scheduler, check_workers
-    from .workers import make_client, quiet_logs, setup_workers
+    from .worker_plugin import setup_workers
+    from .workers import make_client, quiet_logs
 
     if scheduler is None and cfg is not None and cfg.cluster.kind == "scheduler":
         scheduler = cfg.cluster.address

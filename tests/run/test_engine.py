@@ -422,7 +422,8 @@ def test_pin_process_pins_every_thread_including_xla_s(tmp_path):
 def test_local_workers_get_one_core_each():
     from distributed import Client, LocalCluster
 
-    from sweep.run.workers import local_cores, setup_workers
+    from sweep.run.worker_plugin import setup_workers
+    from sweep.run.workers import local_cores
 
     usable = sorted(os.sched_getaffinity(0))
     assert local_cores(len(usable) + 1) is None  # oversubscribed: the OS spreads them

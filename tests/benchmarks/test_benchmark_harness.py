@@ -277,7 +277,7 @@ def _jax_part_child(payload):
     prob = PB.BenchProblem.from_preset(t_end=0.5)
     y0, i0, _ = PB.make_points(payload["n"], 3, prob)
     spec = {"name": "project", "peer": "project", "cores": 2}
-    call, close = run_all._pinned_pools(spec, prob, y0, i0)
+    call, close = run_all.pinned_pools(spec, prob, y0, i0)
     try:
         pooled, _, cpu = call()
     finally:

@@ -273,8 +273,9 @@ def call(
     sample_rss: bool = False,
 ) -> ChildRun:
     """call("module:function", payload, env=None) -> ChildRun whose ``result`` is
-    ``module.function(payload)`` computed in a fresh interpreter (benchmarks/ on its path):
-    payload and result travel as JSON. Raises RuntimeError if the child fails."""
+    ``module.function(payload)`` computed in a fresh interpreter (``_harness.py --call``,
+    benchmarks/ on its path): payload and result travel as JSON. Raises RuntimeError if the
+    child fails."""
     cmd = [sys.executable, str(HERE / "_harness.py"), "--call", target]
     run = run_process(cmd, env=env, input=json.dumps(payload), sample_rss=sample_rss).check()
     lines = run.stdout.strip().splitlines()

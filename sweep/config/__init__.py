@@ -6,7 +6,7 @@ and the config reference (docs/CONFIG.md). May import: kernels (its registries: 
 models, metrics, Table 2) and nothing else of sweep.
 """
 
-from .cluster import ClusterSection
+from .cluster import DIRECTIVE_PREFIX, SCHEDULER_ADDRESS, ClusterSection
 from .dims import (
     DEFAULT_LAW,
     INITIAL_DIMS,
@@ -60,6 +60,7 @@ __all__ = [
     "COMPARED_KINDS",
     "DEFAULT_LAW",
     "DEFAULT_SEED",
+    "DIRECTIVE_PREFIX",
     "ENCODER_STEP",
     "INITIAL_DIMS",
     "LEGACY_CORE_DIMS",
@@ -71,6 +72,7 @@ __all__ = [
     "RANGE_KEYS",
     "REALISM_DIMS",
     "REFERENCE",
+    "SCHEDULER_ADDRESS",
     "VELOCITY_FILTER",
     "ClusterSection",
     "Config",

@@ -50,7 +50,12 @@ def _job_class(kind: str):
 
 
 def jobqueue_options(c: ClusterSection) -> dict[str, Any]:
-    """Keyword arguments of dask-jobqueue's job/cluster classes for the [cluster] table."""
+    """Keyword arguments of dask-jobqueue's job/cluster classes for the [cluster] table.
+
+    Every string is one line (``ClusterSection`` refuses control characters), the env
+    values and the python are shell-quoted, the directives go without their prefix (which
+    dask-jobqueue writes): the script has one header line per directive and one worker
+    command line."""
     env = {**WORKER_ENV, **c.env}
     prologue = [*c.prologue, *(f"export {k}={shlex.quote(v)}" for k, v in env.items())]
     opts: dict[str, Any] = {
@@ -63,8 +68,8 @@ def jobqueue_options(c: ClusterSection) -> dict[str, Any]:
         "job_name": "magpend-sweep",
         "job_script_prologue": prologue,
         "worker_extra_args": ["--preload", "sweep.worker"],
-        "python": c.python or sys.executable,
-        "job_extra_directives": list(c.directives),
+        "python": shlex.quote(c.python or sys.executable),
+        "job_extra_directives": c.directive_options(),
         "death_timeout": 120,
         "nanny": True,
     }

@@ -4,7 +4,6 @@ path, and the layout a new or an existing store takes."""
 from __future__ import annotations
 
 import os
-import re
 import tomllib
 from pathlib import Path
 from typing import Any
@@ -14,6 +13,7 @@ import numpy as np
 from ..config import (
     LEGACY_CORE_DIMS,
     MAX_WORKERS,
+    SCHEDULER_ADDRESS,
     Config,
     ConfigError,
     config_from_dict,
@@ -23,11 +23,6 @@ from ..config import (
 )
 from ..store import LOCK_NAME, Grid, Layout, variables
 from .records import Records
-
-#: what a Dask scheduler address looks like: PROTOCOL://HOST:PORT or HOST:PORT
-_ADDRESS = re.compile(
-    r"^((tcp|tls|ucx|ws|wss)://)?(\[[0-9a-fA-F:]+\]|[A-Za-z0-9_.-]+)(:\d{1,5})?$|^inproc://\S+$"
-)
 
 
 def default_store(config_path: str | Path) -> Path:
@@ -45,7 +40,7 @@ def check_scheduler(address: str | None) -> str | None:
             f"--scheduler = {address!r}: an http address is the dashboard, not the scheduler; "
             "give the scheduler's address, e.g. tcp://127.0.0.1:8786"
         )
-    if not _ADDRESS.match(a):
+    if not SCHEDULER_ADDRESS.fullmatch(a):
         raise ConfigError(
             f"--scheduler = {address!r}: not a scheduler address; expected e.g. "
             "tcp://127.0.0.1:8786"

@@ -39,6 +39,7 @@ from .sections import (
 )
 from .studies import RealismSection, UncertaintySection, check_studies
 from .text import dump_toml
+from .validity import check_initial_amplitude
 
 NON_RESULT_KEYS: dict[str, tuple[str, ...] | None] = {
     "run": ("workers", "retries", "retry_backoff"),
@@ -171,6 +172,12 @@ class Config(StrictSection):
                     f"grid.{name} sweeps {len(vals)} values but control.law = {law.name!r} "
                     f"ignores {name}; give one value or change the law"
                 )
+        return self
+
+    @model_validator(mode="after")
+    def _initial_amplitude(self):
+        # after the grid's own checks: its values are finite and in range here
+        check_initial_amplitude(self)
         return self
 
     @model_validator(mode="after")

@@ -204,14 +204,15 @@ def run_sweep(
     ConfigError
         Nothing created or changed: a bad grid or argument, a limit exceeded, a foreign path,
         a store of another config (unless ``overwrite``) or of other metrics, a store in use
-        by another run, a large sweep without ``yes``.
+        by another run, a large sweep without ``yes``, a scheduler address where no Dask
+        scheduler answers within cluster.connect_timeout.
     ChunksFailed
         Chunks kept failing after their retries (or every attempt failed alike); every other
         chunk is saved.
     Interrupted
         Ctrl-C, SIGTERM or SIGHUP: the workers are closed, the chunks committed so far saved.
     RuntimeError
-        A read-only store with work left, an unreachable scheduler.
+        A read-only store with work left.
     """
     from contextlib import ExitStack
 

@@ -13,7 +13,7 @@ from distributed.diagnostics.plugin import WorkerPlugin
 
 import kernels
 
-from ..config import Config
+from ..config import ClusterSection, Config, ConfigError
 from .interrupts import blocked_signals
 
 #: set in the environment of the workers of a LocalCluster started by `sweep run`
@@ -44,15 +44,28 @@ def dask_setup(worker) -> None:
 
 def make_client(scheduler: str | None, workers: int, stack, cfg: Config | None = None):
     """A distributed Client: to ``scheduler``, to the batch cluster of cfg's [cluster], or to
-    a new LocalCluster of ``workers``."""
+    a new LocalCluster of ``workers``.
+
+    Raises
+    ------
+    ConfigError
+        No Dask scheduler answers at ``scheduler`` within cluster.connect_timeout (connect
+        and handshake together, ``check_scheduler_answers``): one line naming the address.
+    """
     import dask
     from distributed import Client, LocalCluster
 
     if scheduler:
+        timeout = (cfg.cluster if cfg is not None else ClusterSection()).connect_timeout
+        check_scheduler_answers(scheduler, timeout)
         try:
-            client = Client(scheduler, timeout="20s")
+            with dask.config.set({"distributed.comm.timeouts.connect": f"{timeout}s"}):
+                client = Client(scheduler, timeout=f"{timeout}s")
         except (OSError, TimeoutError) as err:
-            raise RuntimeError(f"cannot reach the Dask scheduler at {scheduler}: {err}") from None
+            raise ConfigError(
+                f"the Dask scheduler at {scheduler!r} did not take this client within "
+                f"{timeout:g} s: {_first_line(err)}"
+            ) from None
         return stack.enter_context(client)
     if cfg is not None and cfg.cluster.kind in ("slurm", "pbs"):
         from .cluster import batch_client
@@ -76,6 +89,83 @@ def make_client(scheduler: str | None, workers: int, stack, cfg: Config | None =
             )
         )
     return stack.enter_context(Client(cluster))
+
+
+#: the longest a connect attempt of the probe may take beyond cluster.connect_timeout: the
+#: TCP connect ends at the timeout (refused, unreachable) before the deadline does, so a
+#: deadline that passes means the peer accepted and did not answer
+_DEADLINE_MARGIN_S = 1.0
+
+
+def check_scheduler_answers(address: str, timeout: float) -> None:
+    """Return once a Dask scheduler at ``address`` answers its identity call; else
+    ConfigError naming the address, within ``timeout`` + 1 s (cluster.connect_timeout).
+
+    distributed's ``connect`` retries the TCP connect until its timeout, then waits for the
+    peer's handshake without one (distributed.comm.timeouts.tcp is TCP keepalive, which a
+    live peer always answers): a port that accepts and stays silent, an HTTP server or a
+    dashboard would hold ``Client(address)`` for good. Here connect, handshake and the
+    identity call run under one deadline, in an event loop of their own (a thread).
+    """
+    import asyncio
+    import threading
+
+    from distributed.comm import CommClosedError
+
+    outcome: dict[str, Any] = {}
+
+    async def identity() -> Any:
+        from distributed.comm import connect
+        from distributed.security import Security
+
+        args = Security().get_connection_args("client")
+        comm = await connect(address, timeout=timeout, **args)
+        try:
+            await comm.write({"op": "identity", "reply": True})
+            return await comm.read()
+        finally:
+            comm.abort()
+
+    def probe() -> None:
+        try:
+            deadline = timeout + _DEADLINE_MARGIN_S
+            outcome["reply"] = asyncio.run(asyncio.wait_for(identity(), deadline))
+        except BaseException as err:  # reported by the caller's thread
+            outcome["error"] = err
+
+    if address.startswith("inproc://"):
+        return  # an address of this process: nothing on a socket can hold it
+    thread = threading.Thread(target=probe, name="sweep-scheduler-probe", daemon=True)
+    thread.start()
+    thread.join(timeout + _DEADLINE_MARGIN_S + 5.0)  # the loop's own deadline ends it first
+    where = f"--scheduler / cluster.address = {address!r}"
+    err = outcome.get("error")
+    if thread.is_alive() or isinstance(err, TimeoutError):
+        raise ConfigError(
+            f"{where}: it accepted the connection but no Dask scheduler answered within "
+            f"{timeout:g} s (cluster.connect_timeout); is it the scheduler's address and port?"
+        )
+    if isinstance(err, CommClosedError):
+        raise ConfigError(
+            f"{where}: not a Dask scheduler (it closed the connection in the handshake: "
+            f"{_first_line(err)})"
+        )
+    if isinstance(err, OSError):
+        raise ConfigError(f"{where}: cannot connect within {timeout:g} s: {_first_line(err)}")
+    if err is not None:
+        raise ConfigError(
+            f"{where}: not a Dask scheduler (the handshake failed: {_first_line(err)})"
+        )
+    reply = outcome.get("reply")
+    kind = reply.get("type") if isinstance(reply, dict) else None
+    if not isinstance(kind, str) or kind in ("Worker", "Nanny"):
+        what = f"a Dask {kind.lower()}" if isinstance(kind, str) else "no Dask server"
+        raise ConfigError(f"{where}: {what} answers there, not a Dask scheduler")
+
+
+def _first_line(err: BaseException) -> str:
+    text = str(err).strip().splitlines()
+    return f"{type(err).__name__}: {text[0][:200]}" if text else type(err).__name__
 
 
 def start_resource_tracker() -> None:

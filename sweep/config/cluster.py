@@ -98,7 +98,11 @@ def _strings(key_name: str, value: Any) -> None:
 
 class ClusterSection(StrictSection):
     """[cluster]: local processes (default), a running scheduler, or batch jobs through
-    dask-jobqueue (SLURM, PBS) with one single-threaded worker process per core."""
+    dask-jobqueue (SLURM, PBS) with one single-threaded worker process per core.
+
+    Every string is one line of printable characters (it goes into a job script or a
+    scheduler call as it is); queue, account, interface, log_directory and address are one
+    word each; a directive is one directive with its kind's prefix."""
 
     kind: Literal["local", "scheduler", "slurm", "pbs"] = key(
         "local", doc="where the workers come from: local processes, a running scheduler, batch jobs"
@@ -106,8 +110,8 @@ class ClusterSection(StrictSection):
     address: str | None = key(
         None, doc='kind = "scheduler": the scheduler\'s address (--scheduler wins)'
     )
-    queue: str | None = key(None, doc="batch kinds: the queue (partition)")
-    account: str | None = key(None, doc="batch kinds: the account")
+    queue: str | None = key(None, doc="batch kinds: the queue (partition), one word")
+    account: str | None = key(None, doc="batch kinds: the account, one word")
     cores: int = key(8, ge=1, le=1024, doc="cores of ONE job (one worker process each)")
     memory: str | None = key(
         None, doc='memory of one job, e.g. "16GB" (default 2 GB per core); each worker gets '
@@ -115,9 +119,13 @@ class ClusterSection(StrictSection):
     )  # fmt: skip
     walltime: str = key("01:00:00", doc="walltime of one job, HH:MM:SS or D-HH:MM:SS")
     jobs: int = key(1, ge=1, le=10_000, doc="batch jobs to submit")
-    python: str | None = key(None, doc="the python of the worker environment")
-    prologue: list[str] = key([], doc="shell lines run before the worker starts")
-    env: dict[str, str] = key({}, doc="environment variables of the workers")
+    python: str | None = key(
+        None, doc="the python of the worker environment (shell-quoted in the worker command)"
+    )
+    prologue: list[str] = key(
+        [], doc="shell lines run before the worker starts, one line each, no directive"
+    )
+    env: dict[str, str] = key({}, doc="environment variables of the workers (values shell-quoted)")
     interface: str | None = key(None, doc='network interface of the workers, e.g. "ib0"')
     directives: list[str] = key(
         [], doc='extra batch directives, one each with the kind\'s prefix, e.g. "#SBATCH '

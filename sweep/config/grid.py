@@ -101,7 +101,8 @@ def check_grid_entry(name: str, value: Any) -> Any:
             if not is_number(v):
                 raise ValueError(number_error(f"{k}[{i}]", v))
         arr = np.asarray(value, np.float64)
-        d = np.diff(arr)
+        with np.errstate(over="ignore"):  # -max to +max overflows to inf: its sign holds
+            d = np.diff(arr)
         if arr.size > 2 and not (np.all(d > 0) or np.all(d < 0)) and not np.any(d == 0):
             sorted_list = toml_text(sorted(float(v) for v in value))
             raise ValueError(

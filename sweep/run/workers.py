@@ -151,7 +151,8 @@ def check_scheduler_answers(address: str, timeout: float) -> None:
             f"{_first_line(err)})"
         )
     if isinstance(err, OSError):
-        raise ConfigError(f"{where}: cannot connect within {timeout:g} s: {_first_line(err)}")
+        cause = _first_line(err.__cause__ or err)  # connect's last attempt: refused, ...
+        raise ConfigError(f"{where}: cannot connect within {timeout:g} s ({cause})")
     if err is not None:
         raise ConfigError(
             f"{where}: not a Dask scheduler (the handshake failed: {_first_line(err)})"

@@ -40,7 +40,11 @@ def points_of(cfg) -> dict[str, np.ndarray]:
         ({"kind": "full"}, "feedback_decay", {"i0": [0.0, BIG], "eta": [0.0, BIG]}),
         ({"kind": "averaged"}, "feedback_decay", {"i0": [0.0, BIG], "eta": [0.0, BIG]}),
         ({"kind": "averaged", "averaged_form": "epd"}, "feedback", {"i0": [0.0, 0.35, BIG]}),
-        ({"kind": "full"}, "open_loop", {"A": [-BIG, BIG], "B": [-BIG, BIG], "tk": [TINY, BIG]}),
+        (
+            {"kind": "full"},
+            "open_loop",
+            {"A": [-BIG, 0.0, BIG], "B": [-BIG, 0.0, BIG], "tk": [TINY, BIG]},
+        ),
     ],
     ids=["full", "envelope", "epd", "full-open-loop"],
 )

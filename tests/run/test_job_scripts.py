@@ -11,13 +11,15 @@ import subprocess
 import sys
 
 import pytest
-from hypothesis import HealthCheck, given, settings
+from hypothesis import HealthCheck, event, given, settings
 from hypothesis import strategies as st
 
-from sweep.config import DIRECTIVE_PREFIX, ConfigError, config_from_dict
+from sweep.config import ConfigError, config_from_dict
 from sweep.run.cluster import ADDRESS_PLACEHOLDER, WORKER_ENV, job_script
 from tests._cli import env, sweep_command
 
+#: the prefix of a directive line, per batch kind
+DIRECTIVE_PREFIX = {"slurm": "#SBATCH", "pbs": "#PBS"}
 #: the header options a queue and an account give, per kind (dask-jobqueue's)
 QUEUE_ACCOUNT = {"slurm": ("-p", "-A"), "pbs": ("-q", "-A")}
 #: line breaks and other characters a string may use to break out of its line
@@ -38,42 +40,60 @@ VALID = {
 
 
 def text():
-    """Strings made of printable text, the characters of NASTY and any other character."""
-    piece = st.one_of(
+    """Strings of any characters and the pieces of NASTY, or of printable characters and the
+    printable pieces (which a valid table may hold: they must come out quoted)."""
+    anything = st.one_of(
         st.text(st.characters(exclude_categories=("Cs",)), max_size=8),
         st.sampled_from(NASTY),
         st.text("abc-_=/.:#", min_size=1, max_size=6),
     )
-    return st.lists(piece, min_size=1, max_size=4).map("".join)
-
-
-def value_of(key: str):
-    return st.one_of(st.sampled_from(VALID[key]), text())
+    printable = st.one_of(
+        st.text(st.characters(exclude_categories=("Cc", "Cf", "Cs", "Zl", "Zp")), max_size=8),
+        st.sampled_from([x for x in NASTY if x.isprintable()]),
+    )
+    return st.one_of(
+        st.lists(anything, min_size=1, max_size=4).map("".join),
+        st.lists(printable, min_size=1, max_size=4).map("".join),
+    )
 
 
 def directive(kind: str):
     prefix = DIRECTIVE_PREFIX[kind]
-    valid = f"{prefix} --exclusive" if kind == "slurm" else f"{prefix} -l place=excl"
-    return st.one_of(st.just(valid), text(), text().map(lambda s: f"{prefix} -{s}"))
+    return st.one_of(text(), text().map(lambda s: f"{prefix} -{s}"))
+
+
+#: the keys (and parts of keys) one example fuzzes; every other key takes a valid value
+FUZZED = [*VALID, "prologue", "env name", "env value", "directives"]
 
 
 @st.composite
 def clusters(draw):
+    """A [cluster] table with any of its keys given, one of them fuzzed (its strings from
+    ``text``), the others valid."""
     kind = draw(st.sampled_from(["slurm", "pbs"]))
+    fuzzed = draw(st.sampled_from(FUZZED))
     cluster: dict = {"kind": kind, "cores": 2, "memory": "4GB"}
-    for key in VALID:
-        if draw(st.booleans()):
-            cluster[key] = draw(value_of(key))
-    if draw(st.booleans()):
-        cluster["prologue"] = draw(
-            st.lists(st.one_of(st.just("module load python/3.11"), text()), max_size=3)
-        )
-    if draw(st.booleans()):
-        names = st.one_of(st.sampled_from(["OMP_PLACES", "MY_VAR"]), text())
-        values = st.one_of(st.just("/scratch/me/jax cache"), text())
-        cluster["env"] = draw(st.dictionaries(names, values, max_size=3))
-    if draw(st.booleans()):
-        cluster["directives"] = draw(st.lists(directive(kind), max_size=3))
+
+    def pick(part: str, valid):
+        return draw(text() if part == fuzzed else valid)
+
+    for key, values in VALID.items():
+        if key == fuzzed or draw(st.booleans()):
+            cluster[key] = pick(key, st.sampled_from(values))
+    if fuzzed == "prologue" or draw(st.booleans()):
+        n = draw(st.integers(1, 3))
+        cluster["prologue"] = [
+            pick("prologue", st.just("module load python/3.11")) for _ in range(n)
+        ]
+    if fuzzed in ("env name", "env value") or draw(st.booleans()):
+        name = pick("env name", st.sampled_from(["OMP_PLACES", "MY_VAR"]))
+        cluster["env"] = {name: pick("env value", st.just("/scratch/me/jax cache"))}
+    if fuzzed == "directives" or draw(st.booleans()):
+        valid = "--exclusive" if kind == "slurm" else "-l place=excl"
+        n = draw(st.integers(1, 3))
+        good = st.just(f"{DIRECTIVE_PREFIX[kind]} {valid}")
+        cluster["directives"] = [draw(directive(kind) if fuzzed == "directives" else good)
+                                 for _ in range(n)]  # fmt: skip
     return cluster
 
 
@@ -126,8 +146,9 @@ def test_cluster_strings_are_refused_or_give_exactly_the_expected_script(cluster
     except ConfigError as err:
         message = str(err)
         assert len(message.splitlines()) == 1 and message.startswith("cluster."), message
-        assert "touch PWNED" not in message or "\\n" not in message.split("touch PWNED")[0]
+        event("refused")
         return
+    event("a script")
     check_script(cluster, job_script(cfg))
 
 

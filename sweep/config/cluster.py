@@ -59,7 +59,8 @@ def check_one_line(key_name: str, value: str) -> str:
     character: a [cluster] string goes into a job script line or a command as it is."""
     for i, ch in enumerate(value):
         if unicodedata.category(ch) in _FORBIDDEN:
-            what = _NAMED.get(ch) or unicodedata.name(ch, "a control character").lower()
+            name = unicodedata.name(ch, "")
+            what = _NAMED.get(ch) or (f"the character {name}" if name else "a control character")
             raise ValueError(
                 f"{key_name} = {_shown(value, i)}: holds {what} (U+{ord(ch):04X}) at position "
                 f"{i}; {_ONE_LINE}"

@@ -26,7 +26,7 @@ _DIGITS = 6
 def initial_amplitude(E0: float, P0: float, omega2: float) -> float:
     """initial_amplitude(E0, P0, omega2) -> the larger pendulum's angle amplitude (rad) of
     the state (E0, P0, any Delta0) on a rig of Omega^2 = omega2 (rad^2/s^2)."""
-    return math.sqrt(E0 * (1.0 + abs(P0))) / math.sqrt(omega2)
+    return math.sqrt(E0) * math.sqrt(1.0 + abs(P0)) / math.sqrt(omega2)  # E0 near max: finite
 
 
 def largest_E0(P0: float, omega2: float, phi_max: float) -> float:

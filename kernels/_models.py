@@ -303,6 +303,10 @@ def _epd_series(t, y, p, i1, i2):
     return _angles(state, jnp.mod(y[2], 2.0 * jnp.pi))
 
 
+def _full_rhs(t, y, p, i1, i2):
+    return _full.full_rhs(t, y, p, i1, i2)
+
+
 def _full_observe(y, p):
     return _descriptors.epq_from_state(y, p.Omega)
 
@@ -322,7 +326,7 @@ def _full_variants(friction_smoothing):
 FULL = Model(
     "full",
     ANGLES,
-    _full.full_rhs,  # smoothing="tanh" by default; FULL_ALGEBRAIC passes "algebraic"
+    _full_rhs,
     _full_observe,
     _full_amplitude,
     from_epd=_full_from_epd,

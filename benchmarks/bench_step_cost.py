@@ -115,7 +115,11 @@ def _variants(K, prob):
         ),
         "no controller": (K.FULL, none),
     }
-    assert _full.full_rhs is K.FULL.rhs
+    # the "step" row is the kernel the copy copies: FULL's rhs is full_rhs, bit for bit
+    probe = jnp.asarray([0.3, -0.2, 0.1, 0.4])
+    p = prob.model_params()
+    got, want = K.FULL.rhs(0.0, probe, p, 0.2, -0.1), _full.full_rhs(0.0, probe, p, 0.2, -0.1)
+    assert bool(jnp.all(got == want)), (got, want)
     return out
 
 

@@ -368,14 +368,26 @@ def _plan_resume(
     layout: Layout,
     what: str = "sweep run",
 ):
-    """Verify a store of this sweep under the commit lock (its annotations too); if anything
+    """Verify a store of this sweep under the commit lock (its annotations too; first, what
+    a killed annotation writer or task left is removed under a new epoch); if anything
     is to be computed or repaired, or a later pass is to finish, take a new epoch (fencing
     every earlier run's task) and repair the store. Returns (chunks to compute, epoch,
     whether the later pass runs)."""
-    from ..store import apply_repair, describe, verify_store
+    from ..store import (
+        annotation_leftovers,
+        apply_repair,
+        describe,
+        settle_annotations,
+        verify_store,
+    )
 
-    optional = annotation_variables(store)
     with commit_lock(store) as fd:
+        writable = not read_only and fd is not None and os.access(store, os.W_OK)
+        if writable and annotation_leftovers(store):  # a killed writer's files: removed
+            new_epoch(fd)
+            clear_staging(store)
+            settle_annotations(store)
+        optional = annotation_variables(store)
         result = verify_store(store, grid, layout.names, later=layout.later, optional=optional)
         todo = result.todo
         later = bool(layout.later) and bool(todo or result.staged or result.damaged)

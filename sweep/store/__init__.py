@@ -5,8 +5,9 @@ Owns the grid and its chunks (one chunk = one zarr chunk = one task), the layout
 product's variables, the template written once and atomically, fenced chunk commits
 (``fencing``: staged, committed under the commit lock only if the run still owns the store,
 data first and ``done`` last), the writer lock, verification and repair of damaged chunks
-(``integrity``), the provenance attributes, atomic file writes. May import: sweep.config and
-kernels (records only; never JAX).
+(``integrity``), annotations replaced as one unit (``swap``: staged beside the old ones,
+swapped in by one rename of the root metadata), the provenance attributes, atomic file
+writes. May import: sweep.config and kernels (records only; never JAX).
 
 Layout: one array per coordinate (float64, ``units``/``long_name``), one per variable of the
 product's ``Layout`` and a ``done`` uint8 mask, all with the grid's dimensions and chunks.
@@ -65,6 +66,13 @@ from .provenance import (
     software_attrs,
     software_version,
 )
+from .swap import (
+    annotation_leftovers,
+    install_annotations,
+    new_separators,
+    root_metadata,
+    settle_annotations,
+)
 from .template import (
     FLAT_KEYS,
     HIDDEN,
@@ -105,6 +113,7 @@ __all__ = [
     "StoreVar",
     "Verification",
     "add_variables",
+    "annotation_leftovers",
     "annotation_variables",
     "apply_repair",
     "atomic_write",
@@ -129,9 +138,11 @@ __all__ = [
     "fsync_tree",
     "global_attrs",
     "inspect_store",
+    "install_annotations",
     "install_template",
     "key_separator",
     "new_epoch",
+    "new_separators",
     "open_group",
     "open_store",
     "parse_sel",
@@ -144,6 +155,8 @@ __all__ = [
     "remove_partials",
     "remove_path",
     "remove_stale_temps",
+    "root_metadata",
+    "settle_annotations",
     "software_attrs",
     "software_version",
     "temp_sibling",

@@ -4,21 +4,23 @@ store, and the summaries by region (boundary / interior cells, per coordinate va
 ``sweep certify`` and ``sweep refine`` add *annotations* to a store (``store.ANNOTATIONS``:
 variables and groups that are no part of a run's layout, so a later `sweep run` still resumes
 the store). They are written holding the store's lock, under an epoch of their own
-(``sweep.store.fencing``: taking it fences every task of an earlier run), through the same staged,
-checksummed commits as a sweep's chunks: ``write_annotations`` creates root variables with
-the store's dimensions and chunks and commits them chunk by chunk (verified by `sweep status
---verify` and by every resume, a damaged one deleted by the repair: it then reads as not
-annotated); ``write_group`` stages a whole subgroup and renames it into place.
+(``sweep.store.fencing``: taking it fences every task of an earlier run), and replace the
+store's earlier annotation as one unit (``sweep.store.swap``): staged whole in the store's
+staging folder, checksummed (Blosc and CRC32C), then swapped in by one rename of the root
+metadata, so a kill at any moment leaves the old annotation or the new one.
+``write_annotations`` writes root variables with the store's dimensions and chunks (verified
+by `sweep status --verify` and by every resume, a damaged chunk deleted by the repair: it then
+reads as not annotated); ``write_group`` writes a whole subgroup.
 """
 
 from __future__ import annotations
 
-import json
 import os
 import shutil
 import tomllib
 import uuid
-from collections.abc import Mapping, Sequence
+from collections.abc import Iterator, Mapping, Sequence
+from contextlib import contextmanager
 from pathlib import Path
 from typing import Any
 
@@ -71,20 +73,22 @@ def require_nominal(cfg, what: str, store: str | Path | None = None) -> None:
 
 def annotation_epoch(store: str | Path) -> str:
     """annotation_epoch(store) -> a new epoch of the store, taken under its commit lock (the
-    caller holds the store's lock); staging left by dead tasks is cleared.
+    caller holds the store's lock); staging left by dead tasks is cleared and what a killed
+    annotation writer left beside the annotations removed (``store.settle_annotations``).
 
     Raises
     ------
     RuntimeError
         The store is read-only.
     """
-    from ..store import clear_staging, commit_lock, new_epoch
+    from ..store import clear_staging, commit_lock, new_epoch, settle_annotations
 
     with commit_lock(store) as fd:
         if fd is None or not os.access(store, os.W_OK):
             raise RuntimeError(f"store {str(store)!r} is read-only; nothing written")
         epoch = new_epoch(fd)
         clear_staging(store)
+        settle_annotations(store)
     return epoch
 
 
@@ -96,103 +100,94 @@ def _all_fill(values: np.ndarray, fill) -> bool:
     return bool(np.all(values == fill))
 
 
+@contextmanager
+def _staging(store: Path) -> Iterator[Path]:
+    """A new folder in the store's staging folder, removed afterwards."""
+    from ..store import STAGING_NAME
+
+    folder = store / STAGING_NAME / uuid.uuid4().hex
+    try:
+        folder.mkdir(parents=True)
+        yield folder
+    finally:
+        shutil.rmtree(folder, ignore_errors=True)
+
+
+def _key_encoding(separator: str) -> dict:
+    return {"name": "default", "separator": separator}
+
+
 def write_annotations(
     store: str | Path, grid, arrays: Mapping[str, tuple[np.ndarray, dict, Any]]
 ) -> None:
-    """write_annotations(store, grid, arrays) -> None: (re)create root annotation variables
-    with the store's dimensions and chunks and commit their values.
+    """write_annotations(store, grid, arrays) -> None: root annotation variables with the
+    store's dimensions and chunks, replacing the store's as one unit.
 
     ``arrays``: {name: (values of the grid's shape, CF attributes, declared fill value)}; the
     fill value (_FillValue: xarray reads it as missing) marks points not annotated, and a
-    chunk that holds only fill values is not written at all. Call it holding the store's
-    lock: the metadata are created under a new epoch, then every chunk is staged and
-    committed under it (fenced, checksummed, the last variable renamed last).
+    chunk that holds only fill values in every variable is not written at all. Call it
+    holding the store's lock: under a new epoch, the variables are staged whole (Blosc and
+    CRC32C, every chunk checksummed) and swapped in for the old ones
+    (``store.install_annotations``): a kill at any moment leaves the old unit or the new.
     """
-    from ..store import add_variables, check_region, commit_lock, quiet_zarr, write_chunk_fenced
+    import dask.array as da
+    import xarray as xr
+    import zarr
+
+    from ..store import encodings, fsync_tree, install_annotations, new_separators, quiet_zarr
 
     store = Path(store)
     specs = {n: (str(np.asarray(v).dtype), dict(at), fill) for n, (v, at, fill) in arrays.items()}
     epoch = annotation_epoch(store)
-    with commit_lock(store):
-        add_variables(store, grid, specs)
-    last = list(arrays)[-1]
-    for chunk, region in grid.iter_regions():
-        values = {n: np.ascontiguousarray(np.asarray(v)[region]) for n, (v, _, _) in arrays.items()}
-        if all(_all_fill(values[n], arrays[n][2]) for n in values):
-            continue  # nothing annotated here: the chunk reads as its fill value
-        with quiet_zarr():
-            write_chunk_fenced(
-                store, grid.block_index(chunk), region, values, epoch, last=last,
-                check=check_region,
-            )  # fmt: skip
-
-
-#: the metadata of an empty zarr v3 group
-_GROUP_META = json.dumps({"zarr_format": 3, "node_type": "group", "attributes": {}})
+    seps = new_separators(store, specs)
+    encoding = encodings(specs, grid.chunks)
+    for name, enc in encoding.items():
+        enc["chunk_key_encoding"] = _key_encoding(seps[name])
+    data = {
+        n: (grid.dims, da.full(grid.shape, 0 if fill is None else fill, dtype=dt,
+                               chunks=grid.chunks), at)
+        for n, (dt, at, fill) in specs.items()
+    }  # fmt: skip
+    with _staging(store) as folder, quiet_zarr():
+        xr.Dataset(data).to_zarr(
+            str(folder), mode="w", compute=False, encoding=encoding, zarr_format=3,
+            consolidated=False,
+        )  # fmt: skip
+        with zarr.config.set({"array.write_empty_chunks": True}):
+            staged = zarr.open_group(str(folder), mode="r+", zarr_format=3)
+            for _, region in grid.iter_regions():
+                values = {n: np.asarray(v)[region] for n, (v, _, _) in arrays.items()}
+                if all(_all_fill(values[n], arrays[n][2]) for n in values):
+                    continue  # nothing annotated here: the chunk reads as its fill value
+                for n, v in values.items():
+                    staged[n][region] = v
+        fsync_tree(folder)
+        install_annotations(store, folder, tuple(arrays), epoch)
 
 
 def write_group(store: str | Path, group: str, ds) -> None:
     """write_group(store, group, ds) -> None: the dataset ``ds`` as the store's subgroup
     ``group`` (a path such as "refine/E0-P0"), replacing an earlier one as a whole.
 
-    Staged in the store's staging folder (Blosc and CRC32C, flat chunk keys), fsynced, then,
-    under the commit lock and only while this call's epoch owns the store, renamed into place
-    and the root's consolidated metadata updated (so ``xarray.open_zarr(store, group=...)``
-    finds it). Call it holding the store's lock.
+    Staged in the store's staging folder (Blosc and CRC32C), fsynced, then swapped in for
+    the old group (``store.install_annotations``; the root's consolidated metadata describes
+    it, so ``xarray.open_zarr(store, group=...)`` finds it): a kill at any moment leaves the
+    old group or the new. Call it holding the store's lock.
     """
-    import zarr
-
-    from ..store import (
-        FLAT_KEYS,
-        STAGING_NAME,
-        StoreFenced,
-        atomic_write,
-        commit_lock,
-        compressors,
-        fsync_dir,
-        fsync_file,
-        fsync_tree,
-        quiet_zarr,
-        read_epoch,
-    )
+    from ..store import compressors, fsync_tree, install_annotations, new_separators, quiet_zarr
 
     store = Path(store)
     epoch = annotation_epoch(store)
-    folder = store / STAGING_NAME / uuid.uuid4().hex
-    try:
-        folder.parent.mkdir(exist_ok=True)
-        encoding = {
-            v: {"compressors": compressors(), "chunk_key_encoding": FLAT_KEYS} for v in ds.variables
-        }
-        with quiet_zarr():
-            ds.to_zarr(str(folder), mode="w", encoding=encoding, zarr_format=3,
-                       consolidated=False)  # fmt: skip
+    seps = new_separators(store, [f"{group}/{v}" for v in ds.variables])
+    encoding = {
+        v: {"compressors": compressors(), "chunk_key_encoding": _key_encoding(seps[f"{group}/{v}"])}
+        for v in ds.variables
+    }
+    with _staging(store) as folder, quiet_zarr():
+        ds.to_zarr(str(folder.joinpath(*group.split("/"))), mode="w", encoding=encoding,
+                   zarr_format=3, consolidated=False)  # fmt: skip
         fsync_tree(folder)
-        with commit_lock(store, create=False) as fd:
-            if read_epoch(fd) != epoch:
-                raise StoreFenced(f"store {str(store)!r} now belongs to another run")
-            parts = group.split("/")
-            for k in range(1, len(parts)):  # the intermediate groups
-                parent = store.joinpath(*parts[:k])
-                if not (parent / "zarr.json").is_file():
-                    parent.mkdir(parents=True, exist_ok=True)
-                    atomic_write(parent / "zarr.json", lambda t: t.write_text(_GROUP_META))
-                    fsync_file(parent / "zarr.json")
-                    fsync_dir(parent)
-                    fsync_dir(parent.parent)
-            target = store.joinpath(*parts)
-            old = folder.with_name(folder.name + "-old")
-            if target.exists():
-                os.replace(target, old)
-            os.replace(folder, target)
-            fsync_dir(target.parent)
-            shutil.rmtree(old, ignore_errors=True)
-            with quiet_zarr():
-                zarr.consolidate_metadata(str(store), zarr_format=3)
-            fsync_file(store / "zarr.json")
-            fsync_dir(store)
-    finally:
-        shutil.rmtree(folder, ignore_errors=True)
+        install_annotations(store, folder, (group,), epoch)
 
 
 def boundary_of(labels: np.ndarray, dims: Sequence[str], coords: Mapping[str, np.ndarray]):

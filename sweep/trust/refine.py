@@ -12,16 +12,20 @@ Dask workers, with the store's own config (model, law, integrator), so they are 
 uniform fine sweep would compute, value for value.
 
 Written into the store's group ``refine/<x>-<y>[/<dim>=<value>...]`` (an annotation: `sweep
-run` ignores it): the lattice coordinates, ``success`` on the lattice (evaluated or filled),
-``evaluated`` (1 where integrated or taken from the store), and the boundary points
-``boundary_x``, ``boundary_y``: midpoints between lattice neighbours one step apart with
-different labels. A smooth boundary crossing c coarse cells costs about 5 c (2^K - 1)
-evaluations, against ((n - 1) 2^K + 1)^2 for the uniform fine grid.
+run` ignores it; ``group_name``: each value of the other dimensions with as many digits as
+tell it from every other value of its dimension, at least 6 significant ones as in stores
+written before; the exact values in the group's ``selection`` attribute), replacing an
+earlier refinement of the same slice as a whole: the lattice coordinates, ``success`` on the
+lattice (evaluated or filled), ``evaluated`` (1 where integrated or taken from the store), and
+the boundary points ``boundary_x``, ``boundary_y``: midpoints between lattice neighbours one
+step apart with different labels. A smooth boundary crossing c coarse cells costs about
+5 c (2^K - 1) evaluations, against ((n - 1) 2^K + 1)^2 for the uniform fine grid.
 """
 
 from __future__ import annotations
 
 import time
+from contextlib import ExitStack
 from dataclasses import dataclass
 from pathlib import Path
 
@@ -49,6 +53,7 @@ class RefineReport:
     y: np.ndarray
     boundary: np.ndarray
     wall_s: float = 0.0
+    replaced: bool = False  #: an earlier refinement of the same slice was replaced
 
     @property
     def total(self) -> int:
@@ -68,7 +73,88 @@ class RefineReport:
             f"{self.total:,}, {100 * self.budget_share:.1f} % of the uniform fine grid's "
             f"{self.fine_shape[0] * self.fine_shape[1]:,} (target <= 20 %); "
             f"{len(self.boundary):,} boundary points; {self.rounds} rounds, {self.wall_s:.1f} s"
+            + ("; replaces the earlier refinement of this slice" if self.replaced else "")
         )
+
+
+def coord_label(value: float, coords: np.ndarray) -> str:
+    """coord_label(value, coords) -> the text of the coordinate ``value`` in a group name: the
+    fewest significant digits, 6 at least (the names of stores written before), whose text
+    differs from that of every other value in ``coords`` and reads back nearer to ``value``
+    than to any of them (so ``--sel DIM=TEXT`` selects it again); 17 digits are exact."""
+    value = float(value)
+    others = np.asarray(coords, np.float64)
+    others = others[others != value]
+    for digits in range(6, 18):
+        text = f"{value:.{digits}g}"
+        back = float(text)
+        if all(f"{c:.{digits}g}" != text for c in others) and (
+            others.size == 0 or np.min(np.abs(others - back)) > abs(back - value)
+        ):
+            return text
+    return repr(value)
+
+
+def group_name(x: str, y: str, selection: dict, coords: dict) -> str:
+    """group_name(x, y, selection, coords) -> "refine/<x>-<y>[/<dim>=<value>...]": the
+    slice's axes, then each selected dimension of several values with ``coord_label``."""
+    parts = [f"{d}={coord_label(v, coords[d])}" for d, v in selection.items()
+             if len(coords[d]) > 1]  # fmt: skip
+    return "/".join([f"refine/{x}-{y}", *parts])
+
+
+def _selection_text(selection: dict, coords: dict) -> str:
+    """The selected values of the dimensions of several values, exactly."""
+    return " ".join(f"{d}={float(v)!r}" for d, v in selection.items() if len(coords[d]) > 1)
+
+
+def _same_selection(a, b: dict) -> bool:
+    try:
+        return isinstance(a, dict) and set(a) == set(b) and all(float(a[d]) == b[d] for d in b)
+    except (TypeError, ValueError):
+        return False
+
+
+def check_group(store: str | Path, group: str, x: str, y: str, fixed: dict, coords: dict) -> bool:
+    """check_group(store, group, x, y, fixed, coords) -> whether the store's group ``group``
+    holds an earlier refinement of this slice (``fixed``: its exact selection), which the new
+    one replaces.
+
+    Raises
+    ------
+    ConfigError
+        The group holds the refinement of another slice (a store written when group names
+        had 6 digits) whose slice has no group of its own under its exact name: replacing it
+        would lose it; the message names both selections and how to keep both.
+    """
+    from ..store import open_group
+
+    g = open_group(store)
+
+    def selection(name: str):
+        try:
+            return dict(g[name].attrs).get("selection")
+        except KeyError:
+            return None
+
+    old = selection(group)
+    if old is None or _same_selection(old, fixed):
+        return old is not None
+    try:
+        exact = group_name(x, y, {d: float(v) for d, v in old.items()}, coords)
+        shown = _selection_text(old, coords)
+    except (AttributeError, KeyError, TypeError, ValueError):  # not a selection of this store
+        exact, shown = "", repr(old)
+    if exact and exact != group and _same_selection(selection(exact), old):
+        return False  # that slice has its own group: this one is a stale copy of it
+    sel = " ".join(f"--sel {t}" for t in shown.split()) if exact else "--sel ..."
+    raise ConfigError(
+        f"{group} holds the refinement of {shown} (named before refine groups carried "
+        f"their selection exactly); refining {_selection_text(fixed, coords)} "
+        f"would replace it. Refine that slice again first (`sweep refine {store} --x {x} --y "
+        f"{y} {sel}` writes it to {exact or 'its own group'}), then this refinement replaces "
+        "the old group"
+    )
 
 
 def fine_axis(values: np.ndarray, levels: int) -> np.ndarray:
@@ -260,10 +346,14 @@ def run_refine(
         )
     fx, fy = fine_axis(coords[x], levels), fine_axis(coords[y], levels)
     fixed = {d: float(coords[d][i]) for d, i in index.items()}
+    group = group_name(x, y, fixed, coords)
     records = Records.from_config(cfg)
     batch = int(np.prod(info.chunks))
     count = {"n": 0}
-    with StoreLock(store), worker_client(workers, scheduler, client, cfg) as client:
+    with ExitStack() as stack:
+        stack.enter_context(StoreLock(store))
+        replaced = check_group(store, group, x, y, fixed, coords)  # before any computing
+        client = stack.enter_context(worker_client(workers, scheduler, client, cfg))
 
         def evaluate(ix, iy):
             pts = {d: np.full(ix.size, v) for d, v in fixed.items()}
@@ -275,11 +365,9 @@ def run_refine(
         lab, evaluated, rounds = quadtree(labels.astype(np.uint8), levels, evaluate)
         mids = boundary_points(lab, evaluated)
         bx, by = _lattice_value(fx, mids[:, 0]), _lattice_value(fy, mids[:, 1])
-        sel_name = "/".join(f"{d}={v:.6g}" for d, v in fixed.items() if len(coords[d]) > 1)
-        group = f"refine/{x}-{y}" + (f"/{sel_name}" if sel_name else "")
         report = RefineReport(
             group, levels, labels.shape, lab.shape, labels.size, count["n"], rounds, lab,
-            evaluated, fx, fy, np.stack([bx, by], axis=1),
+            evaluated, fx, fy, np.stack([bx, by], axis=1), replaced=replaced,
         )  # fmt: skip
         ax, ay = dict(ds[x].attrs), dict(ds[y].attrs)
         report.wall_s = time.perf_counter() - t0

@@ -13,7 +13,8 @@ Layout: one array per coordinate (float64, ``units``/``long_name``), one per var
 product's ``Layout`` and a ``done`` uint8 mask, all with the grid's dimensions and chunks.
 Every chunk is Blosc-compressed and ends with a CRC32C checksum, so a truncated or altered
 chunk file fails to decode instead of reading as other numbers; chunk files lie flat in their
-variable's folder (``t_stop/c.0.1.2.0.0``).
+variable's folder (``t_stop/c.0.1.2.0.0``); an annotation's switch between flat and nested keys
+(``certified/c/0/1/2/0/0``) with each replacement (``swap``).
 """
 
 from .chunks import encode_metrics, write_chunk

@@ -5,14 +5,16 @@ Owns the grid and its chunks (one chunk = one zarr chunk = one task), the layout
 product's variables, the template written once and atomically, fenced chunk commits
 (``fencing``: staged, committed under the commit lock only if the run still owns the store,
 data first and ``done`` last), the writer lock, verification and repair of damaged chunks
-(``integrity``), the provenance attributes, atomic file writes. May import: sweep.config and
-kernels (records only; never JAX).
+(``integrity``), annotations replaced as one unit (``swap``: staged beside the old ones,
+swapped in by one rename of the root metadata), the provenance attributes, atomic file
+writes. May import: sweep.config and kernels (records only; never JAX).
 
 Layout: one array per coordinate (float64, ``units``/``long_name``), one per variable of the
 product's ``Layout`` and a ``done`` uint8 mask, all with the grid's dimensions and chunks.
 Every chunk is Blosc-compressed and ends with a CRC32C checksum, so a truncated or altered
 chunk file fails to decode instead of reading as other numbers; chunk files lie flat in their
-variable's folder (``t_stop/c.0.1.2.0.0``).
+variable's folder (``t_stop/c.0.1.2.0.0``); an annotation's switch between flat and nested keys
+(``certified/c/0/1/2/0/0``) with each replacement (``swap``).
 """
 
 from .chunks import encode_metrics, write_chunk
@@ -65,6 +67,13 @@ from .provenance import (
     software_attrs,
     software_version,
 )
+from .swap import (
+    annotation_leftovers,
+    install_annotations,
+    new_separators,
+    root_metadata,
+    settle_annotations,
+)
 from .template import (
     FLAT_KEYS,
     HIDDEN,
@@ -105,6 +114,7 @@ __all__ = [
     "StoreVar",
     "Verification",
     "add_variables",
+    "annotation_leftovers",
     "annotation_variables",
     "apply_repair",
     "atomic_write",
@@ -129,9 +139,11 @@ __all__ = [
     "fsync_tree",
     "global_attrs",
     "inspect_store",
+    "install_annotations",
     "install_template",
     "key_separator",
     "new_epoch",
+    "new_separators",
     "open_group",
     "open_store",
     "parse_sel",
@@ -144,6 +156,8 @@ __all__ = [
     "remove_partials",
     "remove_path",
     "remove_stale_temps",
+    "root_metadata",
+    "settle_annotations",
     "software_attrs",
     "software_version",
     "temp_sibling",

@@ -41,3 +41,18 @@ chunk_points = {chunk_points}
 
 #: the default small sweep
 CONFIG = small_sweep()
+
+
+def tiny_sweep(**kw) -> str:
+    """The small sweep cut to 8 points (2 E0 x 4 Delta0, one P0, i0, eta) in 4 chunks of 2
+    (``small_sweep``'s keywords): a resume that recomputes one chunk takes moments."""
+    text = small_sweep(**{"chunk_points": 2, **kw})
+    for old, new in (
+        ("E0 = [8.0, 16.0, 24.0, 32.0]", "E0 = [8.0, 24.0]"),
+        ("P0 = [-0.6, 0.0, 0.6]", "P0 = [0.0]"),
+        ("num = 10", "num = 4"),
+        ("i0 = [0.1, 0.35]", "i0 = [0.35]"),
+        ("eta = [0.2, 1.0]", "eta = [0.2]"),
+    ):
+        text = text.replace(old, new)
+    return text

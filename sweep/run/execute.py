@@ -42,6 +42,7 @@ from ..store import (
     StoreLock,
     annotation_variables,
     check_layout,
+    check_store_entries,
     chunks_done,
     clear_staging,
     clear_store,
@@ -387,14 +388,15 @@ def _plan_resume(
             log(f"{what}: verify: {len(result.damaged)} damaged chunks are computed again")
         if not todo and not later and result.clean:
             return [], "", False
+        check_store_entries(store)  # nothing is deleted or renamed through a link
         if read_only or fd is None or not os.access(store, os.W_OK):
             raise RuntimeError(
                 f"store {str(store)!r} is read-only and {len(todo)} of {grid.n_chunks} chunks "
                 "are not done (or damaged); make it writable to resume it"
             )
         epoch = new_epoch(fd)
+        clear_staging(store)  # first: a linked staging folder is replaced before any staging
         apply_repair(store, result, layout.names, optional)
-        clear_staging(store)
         remove_partials(store)
     return todo, epoch, later
 

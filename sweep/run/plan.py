@@ -68,7 +68,13 @@ def check_workers(workers: int, local: bool) -> None:
 
 
 def check_store_location(store: Path) -> None:
-    """Refuse a store path below a file (it could never be created)."""
+    """Refuse a store path below a file (it could never be created) and a symbolic link to
+    nothing (a dangling link)."""
+    if store.is_symlink() and not store.exists():
+        raise ConfigError(
+            f"-o {str(store)!r}: a symbolic link to {os.readlink(store)!r}, which does not "
+            "exist; create that folder, remove the link or choose another store path"
+        )
     for parent in store.parents:
         if parent.exists():
             if not parent.is_dir():

@@ -28,6 +28,7 @@ import fcntl
 import json
 import os
 import shutil
+import stat
 import uuid
 from collections.abc import Iterator, Mapping
 from contextlib import contextmanager
@@ -35,6 +36,8 @@ from dataclasses import dataclass
 from pathlib import Path
 
 import numpy as np
+
+from ..config import ConfigError
 
 EPOCH_NAME = ".sweep.epoch"
 STAGING_NAME = ".sweep.staging"
@@ -44,6 +47,78 @@ _TOKEN_BYTES = 64
 
 class StoreFenced(RuntimeError):
     """The store's epoch is no longer this task's run: another run owns the store now."""
+
+
+class UnsafeStore(ConfigError):
+    """Something inside a store that the engine would delete or rename through is a symbolic
+    link (or not a directory where one must be): refused, nothing followed."""
+
+
+# -- nothing inside a store is followed through a link ----------------------------------------
+
+
+def _kind(path: str | Path) -> str:
+    """What ``path`` itself is, never following a final link: "absent", "link", "dir",
+    "other"."""
+    try:
+        st = os.lstat(path)
+    except FileNotFoundError:
+        return "absent"
+    if stat.S_ISLNK(st.st_mode):
+        return "link"
+    return "dir" if stat.S_ISDIR(st.st_mode) else "other"
+
+
+def check_real_dirs(store: str | Path, path: str | Path) -> None:
+    """Raise UnsafeStore unless every folder from ``store`` (excluded: the store path itself
+    may be a link) down to ``path``'s parent is a real directory or absent."""
+    store, path = Path(store), Path(path)
+    rel = path.relative_to(store)
+    d = store
+    for part in rel.parts[:-1]:
+        d = d / part
+        kind = _kind(d)
+        if kind == "absent":
+            return
+        if kind != "dir":
+            what = "a symbolic link" if kind == "link" else "not a directory"
+            raise UnsafeStore(
+                f"store {str(store)!r}: {str(d.relative_to(store))!r} is {what}; the engine "
+                "deletes and renames nothing through a link: make it a real folder of the store"
+            )
+
+
+def check_store_entries(store: str | Path) -> None:
+    """Raise UnsafeStore if an entry at the top of ``store`` is a symbolic link (a variable
+    folder, the lock files): a resume would delete or rename chunk files through it. The
+    staging folder is exempt: ``clear_staging`` replaces a link there by removing the link."""
+    store = Path(store)
+    with os.scandir(store) as entries:
+        links = [e for e in entries if e.name != STAGING_NAME and e.is_symlink()]
+    if links:
+        raise UnsafeStore(
+            f"store {str(store)!r}: {links[0].name!r} is a symbolic link (to "
+            f"{os.readlink(links[0].path)!r}); the engine deletes and renames nothing through "
+            "a link: replace it with a real folder (copy its content) or use another store"
+        )
+
+
+def staging_root(store: str | Path) -> Path:
+    """The store's staging folder, created if absent; UnsafeStore if it is a link or a file
+    (a task then stages nothing: its files would land wherever the link points)."""
+    root = Path(store) / STAGING_NAME
+    try:
+        os.mkdir(root)
+    except FileExistsError:
+        pass
+    kind = _kind(root)
+    if kind != "dir":
+        what = "a symbolic link" if kind == "link" else "not a directory"
+        raise UnsafeStore(
+            f"store {str(store)!r}: {STAGING_NAME} is {what}; it must be a real directory "
+            "of the store (the next `sweep run` of the store replaces it)"
+        )
+    return root
 
 
 # -- durable file system operations -----------------------------------------------------------
@@ -108,13 +183,18 @@ def commit_lock(store: str | Path, *, create: bool = True) -> Iterator[int | Non
     path = Path(store) / EPOCH_NAME
     fd = None
     try:
-        flags = os.O_RDWR | os.O_CLOEXEC | (os.O_CREAT if create else 0)
+        flags = os.O_RDWR | os.O_CLOEXEC | os.O_NOFOLLOW | (os.O_CREAT if create else 0)
         fd = os.open(path, flags, 0o644)
     except OSError as err:
+        if err.errno == errno.ELOOP:
+            raise UnsafeStore(
+                f"store {str(store)!r}: {EPOCH_NAME} is a symbolic link; the commit lock must "
+                "be a file of the store (remove the link: the next run creates it)"
+            ) from None
         if err.errno not in (errno.EACCES, errno.EROFS, errno.EPERM, errno.ENOENT):
             raise
         try:  # read-only: flock works on a read-only descriptor too
-            fd = os.open(path, os.O_RDONLY | os.O_CLOEXEC)
+            fd = os.open(path, os.O_RDONLY | os.O_CLOEXEC | os.O_NOFOLLOW)
         except FileNotFoundError:
             fd = None
     try:
@@ -149,7 +229,8 @@ def new_epoch(fd: int) -> str:
 
 def write_epoch_file(path: str | Path, token: str) -> None:
     """Create the commit-lock file of a new store (before it is renamed into place)."""
-    fd = os.open(Path(path) / EPOCH_NAME, os.O_RDWR | os.O_CREAT | os.O_CLOEXEC, 0o644)
+    flags = os.O_RDWR | os.O_CREAT | os.O_CLOEXEC | os.O_NOFOLLOW
+    fd = os.open(Path(path) / EPOCH_NAME, flags, 0o644)
     try:
         os.pwrite(fd, f"{token}\n".encode("ascii"), 0)
         os.fsync(fd)
@@ -220,13 +301,15 @@ def stage_chunk(
     exactly as the store's array would (codecs, fill value, key); empty chunks are written
     too (every committed chunk has a file per variable). ``check(region, chunks, shape,
     name)`` validates the region against each array first. Every staged file is fsynced.
+    The staging folder must be a real directory of the store (``staging_root``).
     """
     import zarr
 
     store = Path(store)
-    folder = store / STAGING_NAME / f"{uuid.uuid4().hex}"
+    folder = staging_root(store) / f"{uuid.uuid4().hex}"
     files: dict[str, tuple[Path, Path]] = {}
     try:
+        folder.mkdir()
         for name, value in values.items():
             meta = store / name / "zarr.json"
             (folder / name).mkdir(parents=True)
@@ -253,8 +336,12 @@ def stage_chunk(
 def install_staged(staged: StagedChunk, *, last: str) -> None:
     """Rename the staged files into place: every file but ``last`` (the ``done`` variable),
     fsync of their directories, then ``last`` and its directory. The caller holds the commit
-    lock and has checked the epoch (``commit_staged``)."""
+    lock and has checked the epoch (``commit_staged``). UnsafeStore, renaming nothing, when a
+    folder on the way is a symbolic link (``check_real_dirs``)."""
     order = [n for n in staged.files if n != last] + ([last] if last in staged.files else [])
+    store = staged.folder.parent.parent  # STORE/.sweep.staging/FOLDER
+    for name in order:  # nothing renamed through a linked variable folder
+        check_real_dirs(store, staged.files[name][1])
     dirs: list[Path] = []
     for name in order:
         src, dst = staged.files[name]
@@ -300,15 +387,29 @@ def write_chunk_fenced(
 
 def clear_staging(store: str | Path) -> int:
     """Remove every staging folder (call it holding the commit lock with a new epoch: what is
-    left there belongs to tasks that can no longer commit). Returns how many were removed."""
-    root = Path(store) / STAGING_NAME
-    if not root.is_dir():
+    left there belongs to tasks that can no longer commit). Returns how many were removed.
+
+    Nothing is followed through a link: a staging folder that is a symbolic link (or a file)
+    is removed itself, its target untouched, and the next task creates a real one; a link
+    inside it is unlinked, never descended into."""
+    store = Path(store)
+    root = store / STAGING_NAME
+    kind = _kind(root)
+    if kind == "absent":
         return 0
+    if kind != "dir":
+        os.unlink(root)
+        fsync_dir(store)
+        return 1
     n = 0
-    for entry in root.iterdir():
-        if entry.is_dir():
-            shutil.rmtree(entry, ignore_errors=True)
-        else:
-            entry.unlink(missing_ok=True)
-        n += 1
+    with os.scandir(root) as entries:
+        for entry in list(entries):
+            if entry.is_dir(follow_symlinks=False):
+                shutil.rmtree(entry.path, ignore_errors=True)  # never follows a link inside
+            else:
+                try:
+                    os.unlink(entry.path)
+                except FileNotFoundError:
+                    pass
+            n += 1
     return n

@@ -236,10 +236,23 @@ def add_variables(path: str | Path, grid: Grid, specs: Mapping[str, tuple[str, d
 
 
 def temp_sibling(path: str | Path) -> Path:
-    """temp_sibling(path) -> a new empty folder next to ``path`` (same file system) for a
-    template in the making."""
-    path = Path(path)
-    tmp = path.parent / f".{path.name}{TEMP_INFIX}{uuid.uuid4().hex[:12]}"
+    """temp_sibling(path) -> a new empty folder next to ``path`` resolved (links followed: on
+    the file system of the folder a link points to) for a template in the making.
+
+    Raises
+    ------
+    ConfigError
+        ``path`` is a folder on another file system than its parent (a mount point): no
+        sibling can be renamed into it.
+    """
+    real = Path(os.path.realpath(path))
+    if real.is_dir() and real.stat().st_dev != real.parent.stat().st_dev:
+        raise ConfigError(
+            f"store {str(path)!r} is a mount point ({str(real)!r} is on another file system "
+            "than its folder): a template cannot be moved into it atomically; use a folder "
+            "inside it as the store"
+        )
+    tmp = real.parent / f".{real.name}{TEMP_INFIX}{uuid.uuid4().hex[:12]}"
     tmp.mkdir()
     return tmp
 
@@ -342,7 +355,7 @@ def create_new_store(
 def remove_stale_temps(path: str | Path, min_age_s: float = 60.0) -> int:
     """remove_stale_temps(path) -> how many temporary siblings of ``path`` were removed: those
     left by creations that died (their lock is free and they are older than ``min_age_s``)."""
-    path = Path(path)
+    path = Path(os.path.realpath(path))  # where temp_sibling puts them
     if not path.parent.is_dir():
         return 0
     n = 0

@@ -46,10 +46,20 @@ class Case:
     damaged: str = "t_reach"
 
 
+def chunk_paths(store: Path, name: str) -> list[Path]:
+    """The chunk files of variable ``name`` of ``store``, sorted: flat keys (``c.0.1``) and
+    the nested ones of earlier stores (``c/0/1``); none before the variable exists."""
+    folder = store / name
+    if not folder.is_dir():
+        return []
+    nested = folder / "c"
+    found = nested.rglob("*") if nested.is_dir() else folder.glob("c.*")
+    return sorted(p for p in found if p.is_file())
+
+
 def chunk_files(store: Path, name: str) -> int:
-    """The chunk files variable ``name`` of ``store`` has on disk (0 before it exists)."""
-    folder = store / name / "c"
-    return sum(1 for p in folder.rglob("*") if p.is_file()) if folder.is_dir() else 0
+    """How many chunk files variable ``name`` of ``store`` has on disk (``chunk_paths``)."""
+    return len(chunk_paths(store, name))
 
 
 def values_of(store: Path) -> dict[str, np.ndarray]:
@@ -146,7 +156,7 @@ class StoreContract:
     ):
         store = tmp_path / "damaged.zarr"
         shutil.copytree(case.finished, store)
-        victim = min(p for p in (store / case.damaged / "c").rglob("*") if p.is_file())
+        victim = chunk_paths(store, case.damaged)[0]
         victim.write_bytes(victim.read_bytes()[:-5])  # a write cut short
 
         r = sweep("status", store, "--verify", cwd=tmp_path)

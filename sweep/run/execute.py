@@ -397,8 +397,26 @@ def _plan_resume(
         epoch = new_epoch(fd)
         clear_staging(store)  # first: a linked staging folder is replaced before any staging
         apply_repair(store, result, layout.names, optional)
+        if layout.later:
+            _reopen_later(store, grid, todo, layout.later)
         remove_partials(store)
     return todo, epoch, later
+
+
+def _reopen_later(store: Path, grid: Grid, chunks: list[int], later: str) -> None:
+    """A store written in two passes: delete the later pass's chunk file of every chunk the
+    first pass computes again (a staged chunk with a damaged file, never ``done``: the repair
+    keeps its other files). Its marks (a multi-fidelity ``decided_by``: which points hold the
+    full model's values) describe values the recomputed chunk no longer holds, so the later
+    pass decides every point of it again."""
+    from ..store import chunk_file, fsync_dir, key_separator
+
+    sep = key_separator(store, later)
+    for c in chunks:
+        path = chunk_file(store, later, grid.block_index(c), sep)
+        if path.is_file() or path.is_symlink():
+            path.unlink()
+            fsync_dir(path.parent)
 
 
 def _remove_created(store: Path) -> None:

@@ -5,9 +5,12 @@ closure; resumes mid-pass reproduce an uninterrupted run value for value; finger
 
 from __future__ import annotations
 
+import json
 import math
+import os
 import re
 import shutil
+import signal
 from pathlib import Path
 
 import numpy as np
@@ -19,12 +22,13 @@ from sweep.run.batch import evaluate_points
 from sweep.run.execute import run_sweep
 from sweep.run.points import evaluate_batch, pad_width
 from sweep.run.records import Records, pack
-from sweep.store import Grid
+from sweep.store import Grid, chunk_file
 from sweep.trust.entropy import basin_entropy
 from sweep.trust.multifidelity import FULL, Rule
+from tests._cli import FAULTS, env, start_sweep, wait_for, wait_group_gone
 from tests._cli import sweep as sweep_cli
 from tests._configs import small_sweep
-from tests._contract import Case, StoreContract
+from tests._contract import Case, StoreContract, assert_same_store, chunk_files
 
 CONFIG = small_sweep("multifidelity", t_end=6.0, chunk_points=60)
 
@@ -166,14 +170,69 @@ def test_resume_in_the_averaged_pass_is_identical(stores, work, client):
     _same(store, stores["multifidelity"])
 
 
+#: every full-model result committed as it comes back (not in config_sha256)
+EVERY_RESULT = ("--set", "multifidelity.checkpoint_s=0")
+
+
 class TestMultifidelityContract(StoreContract):
     """The store contract (tests/_contract.py) for a multi-fidelity sweep, killed in its
-    averaged pass (the commits counted by success_averaged, the first pass's last write)."""
+    averaged pass (the commits counted by success_averaged, the first pass's last write);
+    and killed in its full pass, then a staged chunk damaged (B3)."""
 
     @pytest.fixture
     def case(self, work, stores) -> Case:
         n = Grid.from_config(load_config(work / "mf.toml")).n_chunks
         return Case(work, ("run", "mf.toml"), stores["multifidelity"], n, "success_averaged")
+
+    def test_a_staged_chunk_damaged_after_a_kill_in_the_full_pass_is_recomputed_whole(
+        self, case: Case, tmp_path: Path
+    ):
+        """B3: SIGKILL once the full pass has committed full-model points (each batch waits
+        1 s: the fault preload; the flood's batch is submitted before the first results are
+        committed, so the kill lands before the final commits), then a metric chunk file of
+        a staged chunk holding full-model points truncated, and one of another such chunk
+        deleted. The resume
+        computes those chunks' averaged pass again and their decided_by marks with it (the
+        full model decides their points again): the store equals the undisturbed one and
+        `sweep status --verify` finds it sound."""
+        store = tmp_path / "killed.zarr"
+        marks = tmp_path / "marks"
+        marks.mkdir()
+        slow = env(
+            MAGPEND_TEST_FAULTS=json.dumps({"marks": str(marks), "batch_delay_s": 1.0}),
+            DASK_DISTRIBUTED__WORKER__PRELOAD=json.dumps([str(FAULTS)]),
+        )
+        args = (*case.command, *EVERY_RESULT, "-o", store, "-q")
+        proc = start_sweep(
+            *args, "--workers=1", cwd=case.folder, log=tmp_path / "killed.log", extra_env=slow
+        )
+        try:
+            wait_for(lambda: chunk_files(store, "decided_by") >= 1, 240, "full commits", proc)
+            assert proc.poll() is None, "the run ended before it was killed"
+            os.killpg(proc.pid, signal.SIGKILL)
+        finally:
+            if proc.poll() is None:
+                os.killpg(proc.pid, signal.SIGKILL)
+            proc.wait(timeout=60)
+            proc.log.close()
+        wait_group_gone(proc.pid)
+        assert chunk_files(store, "done") == 0, "killed after the final commits"
+
+        grid = Grid.from_config(load_config(case.folder / "mf.toml"))
+        decided = _data(store)["decided_by"]
+        staged = [c for c, r in grid.iter_regions() if np.any(decided[r] == FULL)]
+        assert staged, "no full-model point committed at the kill"
+        cut = chunk_file(store, "E_end", grid.block_index(staged[0]))
+        cut.write_bytes(cut.read_bytes()[:-5])  # a write cut short
+        if len(staged) > 1:
+            chunk_file(store, "t_reach", grid.block_index(staged[-1])).unlink()
+
+        r = sweep_cli(*args, cwd=case.folder)
+        assert r.returncode == 0, r.stdout + r.stderr
+        assert_same_store(store, case.finished)
+        r = sweep_cli("status", store, "--verify", cwd=tmp_path)
+        assert r.returncode == 0, r.stdout + r.stderr
+        assert "damaged          0 chunks" in r.stdout and "staged           0 chunks" in r.stdout
 
 
 def test_finished_store_is_left_alone_and_other_rules_are_refused(stores, work, client):

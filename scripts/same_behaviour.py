@@ -79,6 +79,7 @@ IGNORED_ATTRS = {
     "git_commit": "the commit of the tree that wrote it: the two sides are different commits",
     "git_modified": "whether that tree had uncommitted changes (a working tree often has)",
     "software_version": "the package's version, which a release may bump",
+    "numerics_runs": "one line per run: its UTC time, then its numerical environment",
 }
 #: attributes compared after each side's own software_version is replaced by "<version>"
 VERSIONED_ATTRS = ("source",)

@@ -70,6 +70,16 @@ def add_run_options(p: argparse.ArgumentParser, store_help: str, yes_help: str) 
     p.add_argument("--yes", action="store_true", help=yes_help)
 
 
+def add_allow_mixed(p: argparse.ArgumentParser) -> None:
+    """--allow-mixed: resume a store in another numerical environment (sweep.run.environment)."""
+    p.add_argument(
+        "--allow-mixed",
+        action="store_true",
+        help="resume a store computed in another numerical environment (jax, jaxlib, "
+        "XLA_FLAGS, ISA, precision), or with workers of several; the store is marked mixed",
+    )
+
+
 def check_workers(args: argparse.Namespace) -> None:
     """ConfigError unless --workers is absent or >= 1."""
     from ..config import ConfigError

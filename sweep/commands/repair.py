@@ -1,17 +1,18 @@
-"""`sweep repair STORE [--workers N] [--scheduler ADDRESS] [-q]`: recompute exactly the
-damaged and missing chunks of a store with its own config (sweep.run.repair)."""
+"""`sweep repair STORE [--workers N] [--scheduler ADDRESS] [-q] [--allow-mixed]`: recompute
+exactly the damaged and missing chunks of a store with its own config (sweep.run.repair)."""
 
 from __future__ import annotations
 
 import argparse
 
-from . import Command, add_worker_options, register_command
+from . import Command, add_allow_mixed, add_worker_options, register_command
 
 
 def arguments(p: argparse.ArgumentParser) -> None:
     p.add_argument("store")
     add_worker_options(p)
     p.add_argument("-q", "--quiet", action="store_true", help="no progress bar (batch logs)")
+    add_allow_mixed(p)
 
 
 def handle(args: argparse.Namespace) -> int:

@@ -1,11 +1,12 @@
-"""`sweep run CONFIG [-o STORE] [--workers N] [--scheduler ADDRESS] [--overwrite] [-q] [--yes]`."""
+"""`sweep run CONFIG [-o STORE] [--workers N] [--scheduler ADDRESS] [--overwrite] [-q] [--yes]
+[--allow-mixed]`."""
 
 from __future__ import annotations
 
 import argparse
 from pathlib import Path
 
-from . import Command, add_run_options, register_command, run_provenance
+from . import Command, add_allow_mixed, add_run_options, register_command, run_provenance
 
 
 def arguments(p: argparse.ArgumentParser) -> None:
@@ -14,6 +15,7 @@ def arguments(p: argparse.ArgumentParser) -> None:
         p, "store path (default outputs/<stem>.zarr)",
         "run a sweep beyond limits.confirm_* without asking",
     )  # fmt: skip
+    add_allow_mixed(p)
 
 
 def handle(args: argparse.Namespace) -> int:
@@ -35,6 +37,7 @@ def handle(args: argparse.Namespace) -> int:
         yes=args.yes,
         command=command,
         invocation=invocation,
+        allow_mixed=args.allow_mixed,
     )
     return report_run(store, report)
 

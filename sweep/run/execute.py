@@ -5,7 +5,9 @@ before anything is created; take the store's lock; create the store atomically i
 (``sweep.store``), or, for an existing one, verify every chunk its ``done`` mask claims under
 the commit lock (``sweep.store.integrity``: damaged chunks are recomputed, a damaged ``done``
 block rebuilt from what the data prove); take a new epoch (``sweep.store.fencing``) so that no
-task of an earlier run can commit any more; submit the product's chunk task for each chunk
+task of an earlier run can commit any more; check the numerical environment of the run and
+of its workers against the store's and record it (``sweep.run.environment``: another one is
+refused unless ``allow_mixed``); submit the product's chunk task for each chunk
 (``sweep.run.products``: the nominal sweep's integrates its chunk with ``evaluate_points``,
 padded to the chunk capacity so a worker compiles once, and commits its own region from the
 worker); the client only receives small summaries. Then the product's later pass, if any.
@@ -28,7 +30,7 @@ import shutil
 import sys
 import time
 import uuid
-from dataclasses import dataclass, field
+from dataclasses import dataclass, field, replace
 from pathlib import Path
 from typing import Any
 
@@ -55,7 +57,16 @@ from ..store import (
     remove_partials,
     remove_stale_temps,
     temp_sibling,
+    update_root_attrs,
     write_template,
+)
+from .environment import (
+    check_environment,
+    check_worker_environments,
+    environment,
+    expectation,
+    record_update,
+    stored_environment,
 )
 from .interrupts import Interrupted, ignoring_signals, signal_number
 from .jobs import STOP_AFTER_FAILURES, Tasks, log
@@ -155,6 +166,7 @@ def run_sweep(
     command: str = "",
     invocation: str = "",
     product: Product | None = None,
+    allow_mixed: bool = False,
 ) -> RunReport:
     """run_sweep(cfg, store, *, workers, scheduler, overwrite, quiet) -> RunReport.
 
@@ -195,6 +207,11 @@ def run_sweep(
     product : Product, optional
         What the run computes (default ``product_for(cfg)``: the product that claims cfg,
         ``sweep.trust.compare.PRODUCT`` for `sweep compare`).
+    allow_mixed : bool
+        Resume a store in another numerical environment (``sweep.run.environment``: jax,
+        jaxlib, XLA_FLAGS, the ISA XLA compiles for, the precision), or with workers of
+        several; the store is then marked mixed (``numerics_mixed``). Without it such a run
+        is refused before anything changes (EnvironmentMismatch, a ConfigError).
 
     Returns
     -------
@@ -205,7 +222,8 @@ def run_sweep(
     ConfigError
         Nothing created or changed: a bad grid or argument, a limit exceeded, a foreign path,
         a store of another config (unless ``overwrite``) or of other metrics, a store in use
-        by another run, a large sweep without ``yes``.
+        by another run, a large sweep without ``yes``, a store or a worker in another
+        numerical environment without ``allow_mixed``, a symbolic link inside the store.
     ChunksFailed
         Chunks kept failing after their retries (or every attempt failed alike); every other
         chunk is saved.
@@ -251,7 +269,8 @@ def run_sweep(
         lock = None
         epoch = uuid.uuid4().hex
         todo: list[int] = list(grid.chunk_ids())
-        replace = None  # a template folder to swap in once the workers are up
+        replacement = None  # a template folder to swap in once the workers are up
+        stored = None  # the numerical environment of the store's chunks (a resume)
         if info.kind == "absent":
             # the new store is complete (template, lock, epoch) before anything else runs
             # here: no thread of this process imports anything concurrently (a template written
@@ -287,16 +306,24 @@ def run_sweep(
             )
             later = bool(product.later)  # a fresh store: the later pass runs after the chunks
             if fresh:
-                replace = temp_sibling(store)
-                stack.callback(shutil.rmtree, replace, True)
+                replacement = temp_sibling(store)
+                stack.callback(shutil.rmtree, replacement, True)
                 write_template(
-                    replace, cfg, grid, name, command=command, invocation=invocation,
+                    replacement, cfg, grid, name, command=command, invocation=invocation,
                     layout=layout,
                 )  # fmt: skip
             else:
+                stored = stored_environment(info.attrs)
+
+                def same_environment(stored=stored) -> None:
+                    # a local run's workers are processes of this machine, in this environment
+                    if local:
+                        check_environment(str(store), stored, environment(cfg), allow_mixed)
+
                 todo, epoch, later = _plan_resume(
-                    store, grid, report, lock.read_only, layout, product.command
-                )
+                    store, grid, report, lock.read_only, layout, product.command,
+                    same_environment,
+                )  # fmt: skip
         else:
             later = bool(product.later)
         report.chunks_before = grid.n_chunks - len(todo)
@@ -309,15 +336,23 @@ def run_sweep(
                 if client is None:
                     client = make_client(scheduler, workers, stack, cfg)
                 setup_workers(client, pin)
+                envs, mixed = check_worker_environments(
+                    client, cfg, str(store), stored, allow_mixed
+                )
             except BaseException:
                 if created:
                     _remove_created(store)  # nothing of this run's store stays behind
                 raise
-            if replace is not None:
+            if replacement is not None:
                 with commit_lock(store) as fd:  # no task of an earlier run commits after this
                     epoch = new_epoch(fd)
                     clear_store(store)
-                    install_template(replace, store)
+                    install_template(replacement, store)
+            if mixed:
+                log(f"{product.command}: --allow-mixed: the store is marked mixed")
+            update_root_attrs(store, record_update(inspect_store(store).attrs, envs, mixed))
+            # every task checks its worker's environment (none checked: --allow-mixed)
+            records = replace(records, environment=() if allow_mixed else expectation(envs[0]))
             if todo:
                 task = product.task
                 _compute(client, cfg, grid, store, todo, report, quiet, epoch, records, task)
@@ -368,11 +403,12 @@ def _plan_resume(
     read_only: bool,
     layout: Layout,
     what: str = "sweep run",
+    before_change=None,
 ):
     """Verify a store of this sweep under the commit lock (its annotations too); if anything
-    is to be computed or repaired, or a later pass is to finish, take a new epoch (fencing
-    every earlier run's task) and repair the store. Returns (chunks to compute, epoch,
-    whether the later pass runs)."""
+    is to be computed or repaired, or a later pass is to finish, call ``before_change`` (a
+    check that may refuse the run), take a new epoch (fencing every earlier run's task) and
+    repair the store. Returns (chunks to compute, epoch, whether the later pass runs)."""
     from ..store import apply_repair, describe, verify_store
 
     optional = annotation_variables(store)
@@ -388,6 +424,8 @@ def _plan_resume(
             log(f"{what}: verify: {len(result.damaged)} damaged chunks are computed again")
         if not todo and not later and result.clean:
             return [], "", False
+        if before_change is not None:
+            before_change()
         check_store_entries(store)  # nothing is deleted or renamed through a link
         if read_only or fd is None or not os.access(store, os.W_OK):
             raise RuntimeError(

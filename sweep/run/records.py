@@ -46,11 +46,15 @@ class Records:
     model : kernels.Model
         The form the run integrates (the first of a multi-fidelity sweep), bound to the
         config's [model] options.
+    environment : tuple of (str, str)
+        The run's numerical environment (``sweep.run.environment.expectation``): a worker in
+        another one refuses the task (``unpack``); empty: not checked (--allow-mixed).
     """
 
     law: K.ControlLaw
     metrics: tuple[K.Metric, ...]
     model: K.Model
+    environment: tuple[tuple[str, str], ...] = ()
 
     @classmethod
     def from_config(cls, cfg: Config, kind: str | None = None) -> Records:
@@ -133,13 +137,18 @@ def pack(records: Records) -> bytes:
 
 @lru_cache(maxsize=16)
 def unpack(blob: bytes) -> Records:
-    """unpack(blob) -> Records; each distinct payload is unpickled once per process, and its
-    model registered where this process's registry lacks it."""
+    """unpack(blob) -> Records; each distinct payload is unpickled once per process, its
+    numerical environment checked against this process's (``environment.check_worker``:
+    EnvironmentMismatch, not cached, so every task of the run refuses), and its model
+    registered where this process's registry lacks it."""
     import cloudpickle
+
+    from .environment import check_worker
 
     records = cloudpickle.loads(blob)
     if not isinstance(records, Records):
         raise TypeError(f"a task's records unpickled to {type(records).__name__}")
+    check_worker(records.environment)
     if records.model.name not in K.MODELS:
         # a model of a module this process never imported: registered here as in the client,
         # so that the config's views of its kind (form, step) resolve on the worker too

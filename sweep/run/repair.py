@@ -16,6 +16,7 @@ from pathlib import Path
 import numpy as np
 
 from ..config import Config, ConfigError, apply_overrides, config_from_dict
+from .environment import status_lines as environment_lines
 
 
 def _sweep_store(store: str | Path):
@@ -60,6 +61,8 @@ def verify_text(store: str | Path) -> tuple[str, bool]:
             "complete (the later pass finishes them when the run resumes)"
         )
     lines.append(f"damaged          {len(result.damaged)} chunks")
+    # a mixed store is no damage, but its values are not one environment's (--allow-mixed)
+    lines += [x for x in environment_lines(info.attrs) if x.startswith("mixed")]
     lines += [f"  {describe(c, grid)}" for c in result.damaged]
     if result.rebuilt:
         lines.append(f"done to rebuild  {len(result.rebuilt)} chunks")
@@ -123,6 +126,7 @@ def cli_repair(args) -> int:
         yes=True,
         command=str(info.attrs.get("run_command", "")),
         product=product_of_store(info.attrs),
+        allow_mixed=getattr(args, "allow_mixed", False),
     )
     log(
         f"sweep repair: {len(report.repaired)} damaged chunks recomputed, "

@@ -23,6 +23,7 @@ from ..store import (
     read_chunks,
     verified_variables,
 )
+from .environment import status_lines as environment_lines
 from .products import SWEEP, Product, product_for
 
 #: sections of `sweep status` that tools of the layers above add to a store (certify's and
@@ -82,6 +83,7 @@ def status_text(store: str | Path) -> str:
         f"control law      {a.get('control_law')} (target pendulum {a.get('target')})",
         f"integrator       {a.get('integrator')}, dt = {a.get('dt')} s, t_end = "
         f"{a.get('t_end')} s, {a.get('precision')}",
+        *environment_lines(a),
         "grid             "
         + " x ".join(f"{d} {n}" for d, n in zip(grid.dims, grid.shape, strict=True))
         + f", chunks {grid.chunks}",

@@ -32,6 +32,7 @@ from .fencing import (
     key_separator,
     new_epoch,
     read_epoch,
+    update_root_attrs,
     write_chunk_fenced,
 )
 from .files import atomic_write, quiet_zarr, remove_path
@@ -152,6 +153,7 @@ __all__ = [
     "software_version",
     "temp_sibling",
     "template_dataset",
+    "update_root_attrs",
     "variables",
     "verified_variables",
     "verify_store",

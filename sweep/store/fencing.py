@@ -170,6 +170,27 @@ def fsync_tree(root: str | Path) -> None:
         fsync_dir(dirpath)
 
 
+def update_root_attrs(store: str | Path, update: Mapping[str, object]) -> None:
+    """Set root attributes of a store (its ``zarr.json``), durably and atomically: the new
+    document is written beside it, fsynced and renamed over it (the rename replaces a link
+    there, never its target). Call it holding the store's lock."""
+    path = Path(store) / "zarr.json"
+    meta = json.loads(path.read_text())
+    meta["attributes"] = {**meta.get("attributes", {}), **update}
+    tmp = path.with_name(f".zarr.json.{uuid.uuid4().hex[:12]}.partial")
+    fd = os.open(tmp, os.O_WRONLY | os.O_CREAT | os.O_EXCL | os.O_CLOEXEC | os.O_NOFOLLOW, 0o644)
+    try:
+        with os.fdopen(fd, "w") as f:
+            json.dump(meta, f, indent=2)
+            f.flush()
+            os.fsync(f.fileno())
+        os.replace(tmp, path)
+    except BaseException:
+        tmp.unlink(missing_ok=True)
+        raise
+    fsync_dir(path.parent)
+
+
 # -- the commit lock and the epoch ------------------------------------------------------------
 
 

@@ -1,5 +1,6 @@
-"""`sweep repair STORE [--workers N] [--scheduler ADDRESS] [-q]`: recompute exactly the
-damaged and missing chunks of a store with its own config (sweep.run.repair)."""
+"""`sweep repair STORE [--config CONFIG] [--workers N] [--scheduler ADDRESS] [-q]`: restore a
+store's damaged documents and coordinates, then recompute exactly its damaged and missing
+chunks with its own config (sweep.run.repair)."""
 
 from __future__ import annotations
 
@@ -10,6 +11,11 @@ from . import Command, add_worker_options, register_command
 
 def arguments(p: argparse.ArgumentParser) -> None:
     p.add_argument("store")
+    p.add_argument(
+        "--config",
+        help="the config the store was made with: rebuilds its documents and coordinates "
+        "when neither its manifest nor its root can",
+    )
     add_worker_options(p)
     p.add_argument("-q", "--quiet", action="store_true", help="no progress bar (batch logs)")
 

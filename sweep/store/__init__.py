@@ -12,11 +12,14 @@ Layout: one array per coordinate (float64, ``units``/``long_name``), one per var
 product's ``Layout`` and a ``done`` uint8 mask, all with the grid's dimensions and chunks.
 Every chunk is Blosc-compressed and ends with a CRC32C checksum, so a truncated or altered
 chunk file fails to decode instead of reading as other numbers; chunk files lie flat in their
-variable's folder (``t_stop/c.0.1.2.0.0``).
+variable's folder (``t_stop/c.0.1.2.0.0``). The manifest (``manifest``, ``.sweep.manifest/``)
+binds each chunk file to its place (a sha256 keyed by variable and chunk, written by the
+commit) and every document and coordinate to its copy (written with the template).
 """
 
 from .chunks import encode_metrics, write_chunk
 from .dataset import dims_text, open_store, parse_sel
+from .digests import INTEGRITY_ATTR, MANIFEST_NAME, bound_required
 from .fencing import (
     EPOCH_NAME,
     STAGING_NAME,
@@ -37,14 +40,23 @@ from .grid import Grid, check_region
 from .inspect import (
     StoreInfo,
     annotation_variables,
+    check_config,
     check_layout,
     chunks_done,
     inspect_store,
     open_group,
     read_chunks,
     read_done,
+    store_t_end,
 )
-from .integrity import ChunkCheck, Verification, apply_repair, describe, quick_check, verify_store
+from .integrity import (
+    ChunkCheck,
+    Verification,
+    apply_repair,
+    describe,
+    quick_check,
+    verify_store,
+)
 from .layout import (
     ANNOTATIONS,
     DONE,
@@ -57,6 +69,15 @@ from .layout import (
     verified_variables,
 )
 from .lock import LOCK_NAME, StoreBusy, StoreLock
+from .manifest import (
+    METADATA_FILE,
+    MetadataCheck,
+    StoreDamaged,
+    check_metadata,
+    config_of,
+    restore_metadata,
+    write_metadata,
+)
 from .provenance import (
     CONVENTIONS,
     attributes,
@@ -78,6 +99,7 @@ from .template import (
     install_template,
     remove_partials,
     remove_stale_temps,
+    set_attributes,
     temp_sibling,
     template_dataset,
     write_template,
@@ -91,14 +113,19 @@ __all__ = [
     "EPOCH_NAME",
     "FLAT_KEYS",
     "HIDDEN",
+    "INTEGRITY_ATTR",
     "LOCK_NAME",
+    "MANIFEST_NAME",
+    "METADATA_FILE",
     "SAMPLE",
     "SAMPLE_ATTRS",
     "STAGING_NAME",
     "ChunkCheck",
     "Grid",
     "Layout",
+    "MetadataCheck",
     "StoreBusy",
+    "StoreDamaged",
     "StoreFenced",
     "StoreInfo",
     "StoreLock",
@@ -109,7 +136,10 @@ __all__ = [
     "apply_repair",
     "atomic_write",
     "attributes",
+    "bound_required",
+    "check_config",
     "check_layout",
+    "check_metadata",
     "check_region",
     "chunk_file",
     "chunks_done",
@@ -118,6 +148,7 @@ __all__ = [
     "command_line",
     "commit_lock",
     "compressors",
+    "config_of",
     "create_new_store",
     "create_store",
     "describe",
@@ -144,8 +175,11 @@ __all__ = [
     "remove_partials",
     "remove_path",
     "remove_stale_temps",
+    "restore_metadata",
+    "set_attributes",
     "software_attrs",
     "software_version",
+    "store_t_end",
     "temp_sibling",
     "template_dataset",
     "variables",
@@ -153,5 +187,6 @@ __all__ = [
     "verify_store",
     "write_chunk",
     "write_chunk_fenced",
+    "write_metadata",
     "write_template",
 ]

@@ -14,6 +14,7 @@ if TYPE_CHECKING:
     import xarray as xr
 
 from ..config import ConfigError
+from .inspect import check_config
 
 
 def open_store(store: str | os.PathLike) -> xr.Dataset:
@@ -22,7 +23,8 @@ def open_store(store: str | os.PathLike) -> xr.Dataset:
     Raises
     ------
     ConfigError
-        The path is missing or not a zarr store.
+        The path is missing or not a zarr store, or its ``config`` attribute is not the
+        config its ``config_sha256`` names (``inspect.check_config``).
     """
     import xarray as xr
 
@@ -32,11 +34,13 @@ def open_store(store: str | os.PathLike) -> xr.Dataset:
     try:
         with warnings.catch_warnings():  # a store without consolidated metadata still opens
             warnings.filterwarnings("ignore", message="Failed to open Zarr store with consolidated")
-            return xr.open_zarr(path)
+            ds = xr.open_zarr(path)
     except Exception as err:
         raise ConfigError(
             f"store {str(path)!r} is not a zarr sweep store ({type(err).__name__})"
         ) from None
+    check_config(path, dict(ds.attrs))
+    return ds
 
 
 def dims_text(ds: xr.Dataset) -> str:

@@ -162,10 +162,12 @@ def write_epoch_file(path: str | Path, token: str) -> None:
 
 @dataclass(frozen=True)
 class StagedChunk:
-    """The staged files of one chunk: ``files`` maps each variable to (staged, final) paths."""
+    """The staged files of one chunk: ``files`` maps each variable to (staged, final) paths;
+    ``block``: the chunk's grid block, whose digests the commit writes (``manifest``)."""
 
     folder: Path
     files: dict[str, tuple[Path, Path]]
+    block: tuple[int, ...] | None = None
 
 
 def key_separator(store: str | Path, name: str) -> str:
@@ -247,14 +249,20 @@ def stage_chunk(
     except BaseException:
         shutil.rmtree(folder, ignore_errors=True)
         raise
-    return StagedChunk(folder, files)
+    return StagedChunk(folder, files, tuple(block))
 
 
 def install_staged(staged: StagedChunk, *, last: str) -> None:
     """Rename the staged files into place: every file but ``last`` (the ``done`` variable),
     fsync of their directories, then ``last`` and its directory. The caller holds the commit
-    lock and has checked the epoch (``commit_staged``)."""
+    lock and has checked the epoch (``commit_staged``).
+
+    Before any of them, the chunk's digest file (``manifest``: each file's digest keyed by its
+    place, the previous one kept as prior) is renamed into place and its folder fsynced, so
+    every file the chunk holds at any moment matches its digest, now or prior."""
     order = [n for n in staged.files if n != last] + ([last] if last in staged.files else [])
+    if staged.block is not None:
+        _install_digests(staged)
     dirs: list[Path] = []
     for name in order:
         src, dst = staged.files[name]
@@ -265,6 +273,17 @@ def install_staged(staged: StagedChunk, *, last: str) -> None:
         os.replace(src, dst)
         dirs.append(dst.parent)
     fsync_dir(dirs[-1])
+
+
+def _install_digests(staged: StagedChunk) -> None:
+    """The chunk's new digest file into ``.sweep.manifest/`` (manifest.stage_digests)."""
+    from .digests import MANIFEST_NAME, stage_digests
+
+    store = staged.folder.parent.parent
+    src = stage_digests(store, staged.block or (), staged.files, staged.folder)
+    makedirs_durable(store / MANIFEST_NAME)
+    os.replace(src, store / MANIFEST_NAME / src.name)
+    fsync_dir(store / MANIFEST_NAME)
 
 
 def commit_staged(store: str | Path, staged: StagedChunk, epoch: str, *, last: str) -> None:

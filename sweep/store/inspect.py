@@ -10,11 +10,13 @@ from typing import Any
 import numpy as np
 
 from ..config import ConfigError
+from .digests import MANIFEST_NAME
 from .fencing import EPOCH_NAME
 from .files import quiet_zarr
 from .grid import Grid
 from .layout import ANNOTATIONS, DONE
 from .lock import LOCK_NAME
+from .manifest import METADATA_FILE, config_of, config_problem
 from .template import HIDDEN
 
 
@@ -44,6 +46,9 @@ class StoreInfo:
     chunks: tuple[int, ...] = ()
     dims: tuple[str, ...] = ()
     variables: tuple[str, ...] = ()  #: data variables (metrics and done), in store order
+    #: a ``foreign`` folder that is a sweep store whose root document is damaged (it has the
+    #: engine's manifest, or its lock files and a ``done`` array): what is wrong
+    problem: str = ""
 
 
 def inspect_store(path: str | Path) -> StoreInfo:
@@ -62,11 +67,12 @@ def inspect_store(path: str | Path) -> StoreInfo:
         return StoreInfo(path, "incomplete", {})
     try:
         meta = json.loads(meta_file.read_text())
-    except (OSError, ValueError):
-        return StoreInfo(path, "foreign", {})
+    except (OSError, ValueError) as err:
+        return StoreInfo(path, "foreign", {}, problem=_damaged_root(path, type(err).__name__))
     attrs = meta.get("attributes", {}) if isinstance(meta, dict) else {}
-    if "config_sha256" not in attrs:
-        return StoreInfo(path, "foreign", attrs)
+    if not isinstance(attrs, dict) or "config_sha256" not in attrs:
+        why = "no config_sha256 attribute"
+        return StoreInfo(path, "foreign", {}, problem=_damaged_root(path, why))
     members = (meta.get("consolidated_metadata") or {}).get("metadata", {})
     done = members.get("done", {})
     shape = tuple(done.get("shape", ()))
@@ -80,6 +86,15 @@ def inspect_store(path: str | Path) -> StoreInfo:
         if k not in dims and k not in coords and "/" not in k and k not in ANNOTATIONS
     )  # fmt: skip
     return StoreInfo(path, "sweep", attrs, shape, chunks, dims, names)
+
+
+def _damaged_root(path: Path, why: str) -> str:
+    """What is wrong with the root document of a folder that is a damaged sweep store, or ""
+    for a folder that is none."""
+    ours = (path / MANIFEST_NAME / METADATA_FILE).is_file() or (
+        (path / LOCK_NAME).exists() and (path / DONE / "zarr.json").is_file()
+    )
+    return f"zarr.json: unreadable ({why})" if ours else ""
 
 
 def check_layout(info: StoreInfo, grid: Grid, metrics: tuple[str, ...] | None = None) -> None:
@@ -105,18 +120,57 @@ def check_layout(info: StoreInfo, grid: Grid, metrics: tuple[str, ...] | None = 
         )
 
 
-def open_group(path: str | Path, mode: str = "r"):
-    """open_group(path, mode="r") -> the store's zarr v3 group (zarr's warnings about
-    consolidated metadata and the lock file silenced)."""
+def open_group(path: str | Path, mode: str = "r", *, check: bool = True):
+    """open_group(path, mode="r", *, check=True) -> the store's zarr v3 group (zarr's
+    warnings about consolidated metadata and the lock file silenced).
+
+    ``check``: the ``config`` attribute must be the config ``config_sha256`` names and the
+    attributes that follow from it must agree with it (``check_config``); every command
+    opens a store here or through ``open_store``. Verify and repair pass False.
+
+    Raises
+    ------
+    ConfigError
+        ``check`` and the config attribute does not match (naming the difference).
+    """
     import zarr
 
     with quiet_zarr():
-        return zarr.open_group(str(path), mode=mode, zarr_format=3)
+        group = zarr.open_group(str(path), mode=mode, zarr_format=3)
+    if check:
+        check_config(path, dict(group.attrs))
+    return group
+
+
+def check_config(path: str | Path, attrs: dict[str, Any]) -> None:
+    """ConfigError unless the store's ``config`` attribute is the config its
+    ``config_sha256`` names and the attributes that follow from it agree (nothing for a
+    root without config_sha256)."""
+    problem = config_problem(attrs)
+    if problem:
+        raise ConfigError(
+            f"store {str(path)!r}: {problem}; refusing to use it (`sweep status --verify "
+            f"{path}` reports the damage, `sweep repair {path}` restores the attributes)"
+        )
+
+
+def store_t_end(attrs: dict[str, Any]) -> float:
+    """The integration time of a store: its config's (when the config attribute is the one
+    its config_sha256 names), else its ``t_end`` attribute, else inf."""
+    import math
+
+    cfg, _ = config_of(attrs)
+    if cfg is not None:
+        return float(cfg.integrator.t_end)
+    try:
+        return float(attrs.get("t_end", math.inf))
+    except (TypeError, ValueError):
+        return math.inf
 
 
 def read_done(path: str | Path) -> np.ndarray:
     """read_done(path) -> the ``done`` mask (uint8, grid shape); 1 byte per point."""
-    return np.asarray(open_group(path)[DONE][...])
+    return np.asarray(open_group(path, check=False)[DONE][...])
 
 
 def chunks_done(done: np.ndarray, grid: Grid) -> np.ndarray:

@@ -1,8 +1,14 @@
 """Damage: which chunks of a store are proven computed, which are damaged, and the repair.
 
-A chunk is *proven* when every data variable's chunk file exists, decodes (Blosc and the
+A chunk is *proven* when every data variable's chunk file exists, is bound to its place (its
+sha256 keyed by variable and chunk matches the chunk's digest file, ``sweep.store.manifest``;
+a store of an earlier version has unbound chunks, reported apart), decodes (Blosc and the
 CRC32C checksum of ``sweep.store``) and holds plausible values (flags among their
-``flag_values``, ``t_stop`` finite within [0, t_end]). ``verify_store`` reads every chunk whose
+``flag_values``, ``t_stop`` finite within [0, t_end] of the store's config). Before any chunk,
+the documents and coordinates are checked against the metadata manifest
+(``manifest.check_metadata``): damage there makes ``verify_store`` raise ``StoreDamaged``
+(a run refuses; `sweep repair` restores them first), or, with ``metadata="report"``, is
+reported in ``Verification.metadata``. ``verify_store`` reads every chunk whose
 ``done`` block claims it computed, or whose ``done`` block is itself unreadable, or that has
 data files without a ``done`` block, and sorts the chunks:
 
@@ -33,7 +39,6 @@ reports.
 
 from __future__ import annotations
 
-import math
 import os
 import shutil
 from concurrent.futures import ThreadPoolExecutor
@@ -42,6 +47,7 @@ from pathlib import Path
 
 import numpy as np
 
+from .digests import bound_required, check_file, file_key, read_digests, remove_digests
 from .fencing import (
     array_rank,
     chunk_file,
@@ -51,6 +57,7 @@ from .fencing import (
     stage_chunk,
 )
 from .grid import Grid
+from .manifest import check_metadata
 
 
 @dataclass
@@ -67,6 +74,8 @@ class ChunkCheck:
     unfinished: bool = False
     #: damaged annotation files of the chunk: (variable, what is wrong)
     annotations: list[tuple[str, str]] = field(default_factory=list)
+    #: chunk files without a digest of their place (a store of an earlier version)
+    unbound: int = 0
 
     @property
     def proven(self) -> bool:
@@ -99,6 +108,8 @@ class Verification:
     grid: Grid
     checks: list[ChunkCheck]
     variables: tuple[str, ...]
+    #: damaged documents and coordinates (manifest.check_metadata), one line each
+    metadata: list[str] = field(default_factory=list)
 
     @property
     def sound(self) -> list[int]:
@@ -128,8 +139,13 @@ class Verification:
         return [c for c in self.checks if c.annotations]
 
     @property
+    def unbound(self) -> list[int]:
+        """Chunks with files no digest binds to their place (written by an earlier version)."""
+        return [c.chunk for c in self.checks if c.unbound]
+
+    @property
     def clean(self) -> bool:
-        return not self.damaged and not self.rebuilt and not self.annotations
+        return not self.damaged and not self.rebuilt and not self.annotations and not self.metadata
 
 
 def _plausible(name: str, values: np.ndarray, attrs: dict, fill, t_end: float) -> str | None:
@@ -160,26 +176,34 @@ def verify_store(
     later: str | None = None,
     optional: tuple[str, ...] = (),
     threads: int = 0,
+    metadata: str = "raise",
 ):
-    """verify_store(store, grid, variables, *, later=None, optional=()) -> Verification
-    (reads, never writes).
+    """verify_store(store, grid, variables, *, later=None, optional=(), metadata="raise") ->
+    Verification (reads, never writes).
 
     ``variables``: the data variables (the ``done`` mask is read separately); ``later``: the
     one of them a later pass completes (staged chunks, module doc); ``optional``: annotation
     variables, checked where their chunk files exist. ``threads``: parallel readers (0: up to
-    8, one per core).
+    8, one per core). ``metadata``: "raise" (damaged documents or coordinates raise
+    StoreDamaged before any chunk is read) or "report" (listed in ``Verification.metadata``;
+    the chunks are read with the documents as they are).
     """
     from .files import quiet_zarr
-    from .inspect import open_group
+    from .inspect import open_group, store_t_end
 
     store = Path(store)
+    meta = check_metadata(store)
+    if metadata == "raise":
+        meta.require()
     with quiet_zarr():
-        group = open_group(store)
+        group = open_group(store, check=False)
         arrays = {name: group[name] for name in (*variables, *optional, "done")}
     attrs = {name: dict(arrays[name].attrs) for name in (*variables, *optional)}
     fills = {name: arrays[name].fill_value for name in (*variables, *optional)}
-    t_end = float(group.attrs.get("t_end", math.inf))
-    seps = {name: key_separator(store, name) for name in arrays}
+    root = dict(group.attrs)
+    t_end = store_t_end(root)
+    required = bound_required(root)
+    seps = {name: _separator(arrays[name]) for name in arrays}
     ranks = {name: arrays[name].ndim for name in arrays}
 
     def path(name: str, block) -> Path:
@@ -188,11 +212,36 @@ def verify_store(
     def check(chunk: int) -> ChunkCheck:
         block = grid.block_index(chunk)
         region = grid.region(chunk)
+        entries, entry_problem = read_digests(store, block)
+        unbound: list[str] = []
+
+        def placed(name: str) -> str | None:
+            """What is wrong with the place of a chunk file's bytes, or None."""
+            p = path(name, block)
+            try:
+                data = p.read_bytes()
+            except OSError as err:
+                return f"unreadable ({_why(err)})"
+            how = check_file(entries, file_key(store, p), data)
+            if how == "moved":
+                return (
+                    "bytes of another place (its digest keyed by variable and chunk does "
+                    "not match: a moved or copied chunk file)"
+                )
+            if how == "unbound":
+                if required or entry_problem:
+                    return entry_problem or "no digest binds it to its place"
+                unbound.append(name)
+            return None
+
         state, note = "no", ""
         if path("done", block).exists():
             try:
                 d = _read_block(arrays["done"], region)
-                if np.all(d == 1):
+                why = placed("done")
+                if why:
+                    state, note = "unreadable", f"done: {why}"
+                elif np.all(d == 1):
                     state = "yes"
                 elif np.any(d != 0):
                     state, note = "unreadable", f"done: values {np.unique(d).tolist()}"
@@ -202,7 +251,7 @@ def verify_store(
         for name in optional:
             if not path(name, block).exists():
                 continue
-            why = _problem(name, block, region)
+            why = _problem(name, block, region, placed)
             if why:
                 notes.append((name, why))
         if state == "no" and not any(path(v, block).exists() for v in variables):
@@ -213,7 +262,7 @@ def verify_store(
             if name == later and not path(name, block).is_file():
                 is_open = True  # the later pass has not reached this chunk
                 continue
-            why = _problem(name, block, region)
+            why = _problem(name, block, region, placed)
             if why == "open":
                 is_open = True
             elif why:
@@ -226,9 +275,10 @@ def verify_store(
             done_note=note,
             unfinished=is_open,
             annotations=notes,
+            unbound=len(unbound),
         )
 
-    def _problem(name: str, block, region) -> str | None:
+    def _problem(name: str, block, region, placed) -> str | None:
         """What is wrong with one chunk file ("open": the later variable's fill values)."""
         if not path(name, block).is_file():
             return "chunk file missing"
@@ -236,7 +286,7 @@ def verify_store(
             values = _read_block(arrays[name], region)
         except Exception as err:
             return f"unreadable ({_why(err)})"
-        why = _plausible(name, values, attrs[name], fills[name], t_end)
+        why = placed(name) or _plausible(name, values, attrs[name], fills[name], t_end)
         if why:
             return why
         if name == later and np.any(values == fills[name]):
@@ -246,7 +296,13 @@ def verify_store(
     n = threads or min(8, os.cpu_count() or 1)
     with ThreadPoolExecutor(max_workers=n) as pool:
         checks = list(pool.map(check, grid.chunk_ids()))
-    return Verification(grid, checks, tuple(variables))
+    return Verification(grid, checks, tuple(variables), list(meta.problems))
+
+
+def _separator(arr) -> str:
+    """The separator of an array's chunk keys, from its metadata (as ``key_separator``)."""
+    enc = getattr(arr.metadata, "chunk_key_encoding", None)
+    return str(getattr(enc, "separator", "/"))
 
 
 def _why(err: BaseException) -> str:
@@ -281,8 +337,9 @@ def apply_repair(
     """Make the store say what its data prove (call it holding the commit lock, new epoch).
 
     Damaged chunks: the ``done`` file first, then every data file of the chunk is deleted (a
-    damaged file would make its whole variable unreadable); their annotations go too (they
-    describe results that are computed again). Damaged annotation files alone: deleted.
+    damaged file would make its whole variable unreadable), then its digest file; their
+    annotations go too (they describe results that are computed again). Damaged annotation
+    files alone: deleted.
     Rebuilt chunks: a ``done`` block of ones is written (staged and renamed, fsynced).
     """
     store = Path(store)
@@ -305,6 +362,7 @@ def apply_repair(
                 fsync_dir(path.parent)
             elif path.is_dir():  # not a chunk file at all
                 shutil.rmtree(path)
+        remove_digests(store, block)  # nothing of the chunk is left to bind
     for c in result.rebuilt:
         block = grid.block_index(c.chunk)
         ones = np.ones(grid.chunk_shape(c.chunk), np.uint8)
@@ -319,8 +377,12 @@ def quick_check(store: str | Path, grid: Grid, done: np.ndarray, variables) -> l
     """Chunks whose ``done`` block says computed but lack a data chunk file (one stat per
     file, no reading): the cheap part of ``verify_store`` that `sweep status` runs."""
     store = Path(store)
-    seps = {name: key_separator(store, name) for name in variables}
-    ranks = {name: array_rank(store, name) for name in variables}
+    seps, ranks = {}, {}
+    for name in variables:
+        try:
+            seps[name], ranks[name] = key_separator(store, name), array_rank(store, name)
+        except (OSError, ValueError):  # a missing or damaged variable folder
+            return [c for c, region in grid.iter_regions() if np.all(done[region] == 1)]
     bad = []
     for chunk, region in grid.iter_regions():
         if np.all(done[region] == 1):

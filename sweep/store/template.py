@@ -17,11 +17,13 @@ import numpy as np
 import kernels as K
 
 from ..config import Config, ConfigError, describe_studies, dim_attrs
+from .digests import INTEGRITY, INTEGRITY_ATTR, MANIFEST_NAME
 from .fencing import EPOCH_NAME, STAGING_NAME, fsync_dir, fsync_file, fsync_tree, write_epoch_file
 from .files import quiet_zarr
 from .grid import Grid
 from .layout import DONE, Layout
 from .lock import LOCK_NAME, StoreBusy, StoreLock
+from .manifest import check_metadata, write_metadata
 from .provenance import CONVENTIONS, software_version
 
 #: the engine's own files in a store folder (not zarr nodes; kept when a store is cleared)
@@ -94,6 +96,7 @@ def global_attrs(
         "early_exit": int(cfg.integrator.early_exit),
         "dims": list(cfg.grid_coords()),
         "metrics": [m.name for m in metrics],
+        INTEGRITY_ATTR: INTEGRITY,
         **({"run_command": command} if command else {}),
         **prov,
     }
@@ -167,6 +170,7 @@ def write_template(
     and every chunk not written yet, as missing: every built-in metric does, so a half-done
     store never reads as success = 0 where nothing was computed). ``done`` declares none: its
     0 (not computed) is a value, the mask that tells computed points from missing values.
+    The metadata manifest (``sweep.store.manifest``) is written last.
     """
     layout = layout or _nominal(metrics)
     ds = template_dataset(cfg, grid, name, command=command, invocation=invocation, layout=layout)
@@ -176,6 +180,7 @@ def write_template(
             str(folder), mode="a", compute=False, encoding=encoding, zarr_format=3,
             consolidated=True,
         )  # fmt: skip
+    write_metadata(folder)
 
 
 def encodings(
@@ -208,12 +213,15 @@ def add_variables(path: str | Path, grid: Grid, specs: Mapping[str, tuple[str, d
     (Blosc and CRC32C, flat chunk keys, declared fills, as ``write_template``), and the root's
     consolidated metadata, fsynced. Call it holding the commit lock with a new epoch, then
     commit their chunks with ``fencing.write_chunk_fenced``; a chunk not committed reads as
-    its fill value."""
+    its fill value. The metadata manifest, where the store has one, is written again (the new
+    variables are bound as the others); StoreDamaged (nothing written) when the documents
+    are damaged."""
     import dask.array as da
     import xarray as xr
     import zarr
 
     path = Path(path)
+    check_metadata(path).require()  # never seal damaged documents into the manifest
     with quiet_zarr():
         root = zarr.open_group(str(path), mode="r+", zarr_format=3)
         attrs = dict(root.attrs)
@@ -233,6 +241,33 @@ def add_variables(path: str | Path, grid: Grid, specs: Mapping[str, tuple[str, d
         fsync_tree(path / v)
     fsync_file(path / "zarr.json")
     fsync_dir(path)
+    if (path / MANIFEST_NAME).is_dir():  # a store of an earlier version has none
+        write_metadata(path)
+
+
+def set_attributes(path: str | Path, attrs: Mapping[str, Any]) -> None:
+    """set_attributes(path, attrs) -> None: add or replace root attributes of an existing
+    store, its consolidated metadata and its metadata manifest with them, fsynced (the one
+    way to change a store's attributes after its template: any other write of them reads as
+    damage to `sweep status --verify`). Call it holding the commit lock with a new epoch.
+
+    Raises
+    ------
+    StoreDamaged
+        The documents are damaged (nothing written): `sweep repair` first.
+    """
+    import zarr
+
+    path = Path(path)
+    check_metadata(path).require()
+    with quiet_zarr():
+        root = zarr.open_group(str(path), mode="r+", zarr_format=3)
+        root.attrs.update(dict(attrs))
+        zarr.consolidate_metadata(str(path), zarr_format=3)
+    fsync_file(path / "zarr.json")
+    fsync_dir(path)
+    if (path / MANIFEST_NAME).is_dir():
+        write_metadata(path)
 
 
 def temp_sibling(path: str | Path) -> Path:

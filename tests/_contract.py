@@ -1,7 +1,9 @@
 """The store contract, written once and run for every product (as xarray's backend test base
 classes are): a run SIGKILLed mid-way resumes to the undisturbed store, value for value, and a
-rerun of a finished store changes no file; a damaged chunk is found by `sweep status --verify`
-and `sweep repair` restores the undisturbed store, computing only that chunk.
+rerun of a finished store changes no file; a damaged chunk, or a chunk file copied over
+another chunk of its variable, is found by `sweep status --verify` and `sweep repair` restores
+the undisturbed store, computing only that chunk; a deleted ``done`` folder is rebuilt from
+the data, computing nothing.
 
 A product's test module subclasses `StoreContract` and gives it a ``case`` fixture (a `Case`:
 the command, the folder of its config and an undisturbed store of it, made by that module's
@@ -157,6 +159,37 @@ class StoreContract:
         r = sweep("repair", store, "-q", cwd=tmp_path)
         assert r.returncode == 0, r.stdout + r.stderr
         assert "1 damaged chunks recomputed" in r.stdout, r.stdout
+        assert_same_store(store, case.finished)
+        r = sweep("status", store, "--verify", cwd=tmp_path)
+        assert r.returncode == 0 and "damaged          0 chunks" in r.stdout, r.stdout
+
+    def test_a_chunk_in_another_place_and_a_deleted_folder_are_repaired(
+        self, case: Case, tmp_path: Path
+    ):
+        store = tmp_path / "moved.zarr"
+        shutil.copytree(case.finished, store)
+        folder = store / case.damaged
+        files = sorted(p for p in folder.rglob("*") if p.is_file() and p.name != "zarr.json")
+        src = files[0]
+        dst = next(p for p in files[1:] if p.read_bytes() != src.read_bytes())
+        shutil.copyfile(src, dst)  # decodes, plausible: only its place is wrong
+
+        r = sweep("status", store, "--verify", cwd=tmp_path)
+        assert r.returncode == 1, r.stdout + r.stderr
+        assert "damaged          1 chunks" in r.stdout, r.stdout
+        assert re.search(rf"chunk \d+ .*{case.damaged}: bytes of another place", r.stdout)
+        r = sweep("repair", store, "-q", cwd=tmp_path)
+        assert r.returncode == 0, r.stdout + r.stderr
+        assert "1 damaged chunks recomputed" in r.stdout, r.stdout
+        assert_same_store(store, case.finished)
+
+        shutil.rmtree(store / "done")  # a whole variable folder
+        r = sweep("status", store, "--verify", cwd=tmp_path)
+        assert r.returncode == 1, r.stdout + r.stderr
+        assert "done/: variable folder missing" in r.stdout, r.stdout
+        r = sweep("repair", store, "-q", cwd=tmp_path)
+        assert r.returncode == 0, r.stdout + r.stderr
+        assert f"0 damaged chunks recomputed, {case.n_chunks} done blocks rebuilt" in r.stdout
         assert_same_store(store, case.finished)
         r = sweep("status", store, "--verify", cwd=tmp_path)
         assert r.returncode == 0 and "damaged          0 chunks" in r.stdout, r.stdout

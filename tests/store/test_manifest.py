@@ -22,7 +22,7 @@ import pytest
 import xarray as xr
 
 from sweep import cli
-from sweep.store import MANIFEST_NAME, chunk_file
+from sweep.store import chunk_file
 from tests._cli import snapshot, sweep
 from tests._contract import assert_same_store
 
@@ -50,6 +50,8 @@ eta = [0.2]
 chunk_points = 4
 """
 N_CHUNKS = 8
+#: the store's manifest folder (sweep.store.MANIFEST_NAME)
+MANIFEST_NAME = ".sweep.manifest"
 
 
 @pytest.fixture(scope="module")
@@ -137,6 +139,11 @@ def test_a_chunk_file_in_another_place_is_found_and_recomputed(capsys, store, fi
     for src, dst in moves:
         assert src.read_bytes() != dst.read_bytes(), (src, dst)
         shutil.copyfile(src, dst)
+    rc, out = verify(capsys, store)
+    assert rc == 1, out
+    assert re.search(r"^  chunk 6 .*t_reach: bytes of another place", out, re.M), out
+    assert re.search(r"^  chunk 0 .*P_max: bytes of another place", out, re.M), out
+
     manifest = store / MANIFEST_NAME
     # chunk 2's digests copied over chunk 3's; chunk 5's deleted, its E_end from chunk 4
     shutil.copyfile(manifest / "c.0.1.0.0.0.json", manifest / "c.0.1.1.0.0.json")

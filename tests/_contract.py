@@ -2,8 +2,8 @@
 classes are): a run SIGKILLed mid-way resumes to the undisturbed store, value for value, and a
 rerun of a finished store changes no file; a damaged chunk, or a chunk file copied over
 another chunk of its variable, is found by `sweep status --verify` and `sweep repair` restores
-the undisturbed store, computing only that chunk; a deleted ``done`` folder is rebuilt from
-the data, computing nothing.
+the undisturbed store, computing only that chunk; a deleted folder (a coordinate's) is
+restored from the manifest, computing nothing.
 
 A product's test module subclasses `StoreContract` and gives it a ``case`` fixture (a `Case`:
 the command, the folder of its config and an undisturbed store of it, made by that module's
@@ -48,10 +48,12 @@ class Case:
     damaged: str = "t_reach"
 
 
-def chunk_files(store: Path, name: str) -> int:
-    """The chunk files variable ``name`` of ``store`` has on disk (0 before it exists)."""
-    folder = store / name / "c"
-    return sum(1 for p in folder.rglob("*") if p.is_file()) if folder.is_dir() else 0
+def chunk_files(store: Path, name: str) -> list[Path]:
+    """The chunk files variable ``name`` of ``store`` has on disk, sorted (none before it
+    exists): every file of its folder but its ``zarr.json``, flat (``c.0.1``) or nested
+    (``c/0/1``) keys alike."""
+    folder = store / name
+    return sorted(p for p in folder.rglob("*") if p.is_file() and p.name != "zarr.json")
 
 
 def values_of(store: Path) -> dict[str, np.ndarray]:
@@ -110,7 +112,7 @@ class StoreContract:
         )
         try:
             wait_for(
-                lambda: chunk_files(store, case.progress) >= self.kill_after,
+                lambda: len(chunk_files(store, case.progress)) >= self.kill_after,
                 240,
                 f"{self.kill_after} commits of {case.progress}",
                 proc,
@@ -125,7 +127,7 @@ class StoreContract:
             proc.log.close()
         wait_group_gone(proc.pid)
         assert proc.returncode == -signal.SIGKILL
-        committed = chunk_files(store, case.progress)
+        committed = len(chunk_files(store, case.progress))
         self.check_partial(case, store, committed)
 
         r = sweep(*args, cwd=case.folder)
@@ -148,7 +150,7 @@ class StoreContract:
     ):
         store = tmp_path / "damaged.zarr"
         shutil.copytree(case.finished, store)
-        victim = min(p for p in (store / case.damaged / "c").rglob("*") if p.is_file())
+        victim = chunk_files(store, case.damaged)[0]
         victim.write_bytes(victim.read_bytes()[:-5])  # a write cut short
 
         r = sweep("status", store, "--verify", cwd=tmp_path)
@@ -168,28 +170,25 @@ class StoreContract:
     ):
         store = tmp_path / "moved.zarr"
         shutil.copytree(case.finished, store)
-        folder = store / case.damaged
-        files = sorted(p for p in folder.rglob("*") if p.is_file() and p.name != "zarr.json")
+        files = chunk_files(store, case.damaged)
         src = files[0]
         dst = next(p for p in files[1:] if p.read_bytes() != src.read_bytes())
         shutil.copyfile(src, dst)  # decodes, plausible: only its place is wrong
+        shutil.rmtree(store / "E0")  # a whole folder: a coordinate's
 
         r = sweep("status", store, "--verify", cwd=tmp_path)
         assert r.returncode == 1, r.stdout + r.stderr
+        assert "E0/: variable folder missing" in r.stdout, r.stdout
         assert "damaged          1 chunks" in r.stdout, r.stdout
         assert re.search(rf"chunk \d+ .*{case.damaged}: bytes of another place", r.stdout)
+
         r = sweep("repair", store, "-q", cwd=tmp_path)
         assert r.returncode == 0, r.stdout + r.stderr
+        assert "E0/zarr.json restored from the manifest" in r.stdout, r.stdout
         assert "1 damaged chunks recomputed" in r.stdout, r.stdout
         assert_same_store(store, case.finished)
-
-        shutil.rmtree(store / "done")  # a whole variable folder
-        r = sweep("status", store, "--verify", cwd=tmp_path)
-        assert r.returncode == 1, r.stdout + r.stderr
-        assert "done/: variable folder missing" in r.stdout, r.stdout
-        r = sweep("repair", store, "-q", cwd=tmp_path)
-        assert r.returncode == 0, r.stdout + r.stderr
-        assert f"0 damaged chunks recomputed, {case.n_chunks} done blocks rebuilt" in r.stdout
-        assert_same_store(store, case.finished)
+        np.testing.assert_array_equal(
+            xr.open_zarr(store).E0.values, xr.open_zarr(case.finished).E0.values, strict=True
+        )
         r = sweep("status", store, "--verify", cwd=tmp_path)
         assert r.returncode == 0 and "damaged          0 chunks" in r.stdout, r.stdout

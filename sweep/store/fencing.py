@@ -257,13 +257,15 @@ def install_staged(staged: StagedChunk, *, last: str) -> None:
     fsync of their directories, then ``last`` and its directory. The caller holds the commit
     lock and has checked the epoch (``commit_staged``).
 
-    Before any of them, the chunk's digest file (``manifest``: each file's digest keyed by its
-    place, the previous one kept as prior) is renamed into place and its folder fsynced, so
-    every file the chunk holds at any moment matches its digest, now or prior."""
+    Before any of them, the chunk's digest file (``digests``: each file's digest keyed by its
+    place, the one of the file it replaces kept as prior) is renamed into place, so every file
+    the chunk holds at any moment matches a digest of its place; its folder is fsynced with
+    the others before ``last`` (a power cut that loses the digest file and keeps a data file
+    leaves that chunk unproven: computed again, never taken as proven)."""
     order = [n for n in staged.files if n != last] + ([last] if last in staged.files else [])
-    if staged.block is not None:
-        _install_digests(staged)
     dirs: list[Path] = []
+    if staged.block is not None:
+        dirs.append(_install_digests(staged))
     for name in order:
         src, dst = staged.files[name]
         if name == last:
@@ -275,15 +277,16 @@ def install_staged(staged: StagedChunk, *, last: str) -> None:
     fsync_dir(dirs[-1])
 
 
-def _install_digests(staged: StagedChunk) -> None:
-    """The chunk's new digest file into ``.sweep.manifest/`` (manifest.stage_digests)."""
+def _install_digests(staged: StagedChunk) -> Path:
+    """The chunk's new digest file into ``.sweep.manifest/`` (digests.stage_digests);
+    returns that folder (fsynced by the caller)."""
     from .digests import MANIFEST_NAME, stage_digests
 
     store = staged.folder.parent.parent
     src = stage_digests(store, staged.block or (), staged.files, staged.folder)
     makedirs_durable(store / MANIFEST_NAME)
     os.replace(src, store / MANIFEST_NAME / src.name)
-    fsync_dir(store / MANIFEST_NAME)
+    return store / MANIFEST_NAME
 
 
 def commit_staged(store: str | Path, staged: StagedChunk, epoch: str, *, last: str) -> None:

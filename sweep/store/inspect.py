@@ -146,7 +146,7 @@ def check_config(path: str | Path, attrs: dict[str, Any]) -> None:
     """ConfigError unless the store's ``config`` attribute is the config its
     ``config_sha256`` names and the attributes that follow from it agree (nothing for a
     root without config_sha256)."""
-    problem = config_problem(attrs)
+    problem = config_problem(attrs, path)
     if problem:
         raise ConfigError(
             f"store {str(path)!r}: {problem}; refusing to use it (`sweep status --verify "

@@ -124,7 +124,15 @@ def read_metadata(store: str | Path) -> tuple[dict | None, str]:
 
 
 def differences(have: Any, want: Any, prefix: str = "") -> list[str]:
-    """Where two JSON documents differ: 'key.path: HAVE (manifest WANT)'."""
+    """Where two JSON documents differ: 'key.path: HAVE (manifest: WANT)'; a ``config``
+    attribute (TOML text) by the keys of the two configs."""
+    if prefix == "config." and isinstance(have, str) and isinstance(want, str):
+        import tomllib
+
+        try:
+            return differences(tomllib.loads(have), tomllib.loads(want), prefix)
+        except tomllib.TOMLDecodeError:
+            pass
     if isinstance(have, dict) and isinstance(want, dict):
         out = []
         for k in sorted(set(have) | set(want), key=str):
@@ -314,10 +322,17 @@ def config_of(attrs: Mapping[str, Any]):
     return cfg, ""
 
 
-def config_problem(attrs: Mapping[str, Any]) -> str:
-    """Why a store's ``config`` attribute is not the config its ``config_sha256`` names, and
-    which attributes disagree with that config ("" when none)."""
+def config_problem(attrs: Mapping[str, Any], store: str | Path | None = None) -> str:
+    """Why a store's ``config`` attribute is not the config its ``config_sha256`` names
+    (with ``store``: where it differs from the manifest's copy), and which attributes
+    disagree with that config ("" when none)."""
     cfg, why = config_of(attrs)
+    if why and store is not None:
+        manifest, _ = read_metadata(store)
+        if manifest is not None:
+            diff = differences(attrs, manifest["attributes"])
+            if diff:
+                why += f"; differs from the manifest's copy in {'; '.join(diff[:3])}"
     if why or cfg is None:
         return why
     wrong = [

@@ -321,6 +321,7 @@ def test_an_edited_config_attribute_is_refused_by_every_command(capsys, store, f
         r = sweep(*args, cwd=store.parent)
         assert r.returncode == 2, (args, r.stdout + r.stderr)
         assert "the config attribute gives config_sha256" in r.stderr, r.stderr
+        assert "config.integrator.t_end: 5.0 (manifest: 3.0)" in r.stderr, r.stderr
         assert len(r.stderr.strip().splitlines()) == 1, r.stderr
     assert snapshot(store) == before and not (store.parent / "t.zarr").exists()
 

@@ -384,3 +384,22 @@ def test_attributes_set_through_the_store_stay_sound_and_others_are_damage(capsy
     doc["attributes"]["note"] = "written behind the store's back"
     write_root(store, doc)
     assert any("attribute note" in p for p in check_metadata(store).problems)
+
+
+def test_a_store_without_manifest_is_repaired_from_its_own_config(capsys, store, finished):
+    shutil.rmtree(store / MANIFEST_NAME)
+    doc = root(store)
+    del doc["attributes"]["integrity"]
+    write_root(store, doc)
+    shutil.rmtree(store / "done")
+
+    rc, out = verify(capsys, store)
+    assert rc == 1 and "done/: variable folder missing" in out, out
+    out = repair(store)
+    assert "done/zarr.json rebuilt from the config" in out, out
+    assert f"0 damaged chunks recomputed, {N_CHUNKS} done blocks rebuilt" in out, out
+    assert not (store / MANIFEST_NAME / "metadata.json").exists()  # still an old store
+    assert "integrity" not in root(store)["attributes"]
+    assert_same_store(store, finished)
+    rc, out = verify(capsys, store)
+    assert rc == 0 and "damaged          0 chunks" in out, out

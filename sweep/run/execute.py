@@ -54,6 +54,7 @@ from ..store import (
     install_template,
     new_epoch,
     read_done,
+    refresh_metadata,
     remove_partials,
     remove_stale_temps,
     temp_sibling,
@@ -353,7 +354,9 @@ def run_sweep(
                     install_template(replacement, store)
             if mixed:
                 log(f"{product.command}: --allow-mixed: the store is marked mixed")
-            update_root_attrs(store, record_update(inspect_store(store).attrs, envs, mixed))
+            with commit_lock(store):  # the attributes and the manifest that binds them
+                update_root_attrs(store, record_update(inspect_store(store).attrs, envs, mixed))
+                refresh_metadata(store)
             # every task checks its worker's environment (none checked: --allow-mixed)
             records = replace(records, environment=() if allow_mixed else expectation(envs[0]))
             if todo:

@@ -264,10 +264,12 @@ def write_epoch_file(path: str | Path, token: str) -> None:
 
 @dataclass(frozen=True)
 class StagedChunk:
-    """The staged files of one chunk: ``files`` maps each variable to (staged, final) paths."""
+    """The staged files of one chunk: ``files`` maps each variable to (staged, final) paths;
+    ``block``: the chunk's grid block, whose digests the commit writes (``manifest``)."""
 
     folder: Path
     files: dict[str, tuple[Path, Path]]
+    block: tuple[int, ...] | None = None
 
 
 def key_separator(store: str | Path, name: str) -> str:
@@ -351,19 +353,27 @@ def stage_chunk(
     except BaseException:
         shutil.rmtree(folder, ignore_errors=True)
         raise
-    return StagedChunk(folder, files)
+    return StagedChunk(folder, files, tuple(block))
 
 
 def install_staged(staged: StagedChunk, *, last: str) -> None:
     """Rename the staged files into place: every file but ``last`` (the ``done`` variable),
     fsync of their directories, then ``last`` and its directory. The caller holds the commit
     lock and has checked the epoch (``commit_staged``). UnsafeStore, renaming nothing, when a
-    folder on the way is a symbolic link (``check_real_dirs``)."""
+    folder on the way is a symbolic link (``check_real_dirs``).
+
+    Before any of them, the chunk's digest file (``digests``: each file's digest keyed by its
+    place, the one of the file it replaces kept as prior) is renamed into place, so every file
+    the chunk holds at any moment matches a digest of its place; its folder is fsynced with
+    the others before ``last`` (a power cut that loses the digest file and keeps a data file
+    leaves that chunk unproven: computed again, never taken as proven)."""
     order = [n for n in staged.files if n != last] + ([last] if last in staged.files else [])
     store = staged.folder.parent.parent  # STORE/.sweep.staging/FOLDER
     for name in order:  # nothing renamed through a linked variable folder
         check_real_dirs(store, staged.files[name][1])
     dirs: list[Path] = []
+    if staged.block is not None:
+        dirs.append(_install_digests(staged))
     for name in order:
         src, dst = staged.files[name]
         if name == last:
@@ -373,6 +383,18 @@ def install_staged(staged: StagedChunk, *, last: str) -> None:
         os.replace(src, dst)
         dirs.append(dst.parent)
     fsync_dir(dirs[-1])
+
+
+def _install_digests(staged: StagedChunk) -> Path:
+    """The chunk's new digest file into ``.sweep.manifest/`` (digests.stage_digests);
+    returns that folder (fsynced by the caller)."""
+    from .digests import MANIFEST_NAME, stage_digests
+
+    store = staged.folder.parent.parent
+    src = stage_digests(store, staged.block or (), staged.files, staged.folder)
+    makedirs_durable(store / MANIFEST_NAME)
+    os.replace(src, store / MANIFEST_NAME / src.name)
+    return store / MANIFEST_NAME
 
 
 def commit_staged(store: str | Path, staged: StagedChunk, epoch: str, *, last: str) -> None:

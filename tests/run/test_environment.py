@@ -34,7 +34,7 @@ from sweep.run.environment import (
 from sweep.run.execute import run_sweep
 from sweep.run.records import Records, pack, unpack
 from sweep.run.status import status_text
-from sweep.store import Grid, chunk_file, update_root_attrs
+from sweep.store import Grid, chunk_file, refresh_metadata, update_root_attrs
 from tests._cli import env, snapshot, sweep
 from tests._configs import tiny_sweep
 from tests._contract import values_of
@@ -139,6 +139,7 @@ def test_a_worker_in_another_environment_than_the_store_is_refused(made, cfg, cl
     _damaged_copy(made, store, cfg)
     elsewhere = "x86_64 elsewhere"
     update_root_attrs(store, {ATTR["isa"]: elsewhere})
+    refresh_metadata(store)  # a store made elsewhere: its manifest binds that record
     mine = environment(cfg)
     with pytest.raises(
         EnvironmentMismatch,

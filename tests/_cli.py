@@ -218,3 +218,31 @@ class DaskProcesses:
             p.wait(timeout=30)
         for log in self.logs:
             log.close()
+
+
+#: run on a worker: the test modules it has imported, ``tests`` and ``tests.*`` (the suite is a
+#: package) and bare ``test_*`` (a test file run on its own); a builtin and a string travel
+#: by reference, so asking imports nothing
+ASK_TEST_MODULES = (
+    "sorted(m for m in __import__('sys').modules"
+    " if m == 'tests' or m.startswith(('tests.', 'test_')))"
+)
+
+
+def sweep_on_fresh_workers(cfg, store: Path, name: str):
+    """``run_sweep`` of ``cfg`` into ``store`` on a LocalCluster of its own (two fresh
+    one-thread worker processes). Returns (its report, {worker: the test modules it
+    imported}): records registered in a test file must reach the workers by value."""
+    from distributed import Client, LocalCluster
+
+    from sweep.run.execute import run_sweep
+
+    with (
+        LocalCluster(
+            n_workers=2, threads_per_worker=1, processes=True, dashboard_address="127.0.0.1:0"
+        ) as cluster,
+        Client(cluster) as client,
+    ):
+        report = run_sweep(cfg, store, quiet=True, name=name, client=client)
+        imported = client.run(eval, ASK_TEST_MODULES)
+    return report, imported

@@ -18,8 +18,8 @@ import xarray as xr
 import kernels as K
 from sweep.config import ConfigError, config_from_dict
 from sweep.run.batch import evaluate_points
-from sweep.run.execute import run_sweep
 from sweep.run.status import status_text
+from tests._cli import sweep_on_fresh_workers
 
 
 def linear_rhs(t, y, p, i1, i2):
@@ -67,10 +67,6 @@ CONFIG = {
     "run": {"chunk_points": 6},
 }
 
-#: run on a worker: the test modules it has imported (a builtin and a string travel by
-#: reference, so asking does not import anything)
-ASK_TEST_MODULES = "sorted(m for m in __import__('sys').modules if m.startswith('test_'))"
-
 
 @pytest.fixture(scope="module")
 def toy_model():
@@ -84,18 +80,9 @@ def toy_model():
 @pytest.fixture(scope="module")
 def swept(toy_model, tmp_path_factory):
     """The toy config swept on two fresh worker processes (a LocalCluster of its own)."""
-    from distributed import Client, LocalCluster
-
     cfg = config_from_dict(CONFIG)
     store = tmp_path_factory.mktemp("toy_model") / "toy.zarr"
-    with (
-        LocalCluster(
-            n_workers=2, threads_per_worker=1, processes=True, dashboard_address="127.0.0.1:0"
-        ) as cluster,
-        Client(cluster) as client,
-    ):
-        report = run_sweep(cfg, store, quiet=True, name="toy", client=client)
-        imported = client.run(eval, ASK_TEST_MODULES)
+    report, imported = sweep_on_fresh_workers(cfg, store, "toy")
     assert report.chunks_computed == report.n_chunks > 1 and report.points_computed == 24
     assert len(imported) == 2 and all(v == [] for v in imported.values()), imported
     return cfg, store

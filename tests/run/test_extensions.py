@@ -20,9 +20,9 @@ import xarray as xr
 import kernels as K
 from sweep.config import ConfigError, config_from_dict, dim_attrs
 from sweep.run.batch import evaluate_points
-from sweep.run.execute import run_sweep
 from sweep.run.status import status_text
 from sweep.views.simulate import simulate
+from tests._cli import sweep_on_fresh_workers
 
 
 def toy_currents(t, obs, gains, params, *, polarity="repel"):
@@ -75,26 +75,12 @@ def toys():
         K.LAWS.unregister("toy_constant")
 
 
-#: run on a worker: the test modules it has imported (a builtin and a string travel by
-#: reference, so asking does not import anything)
-ASK_TEST_MODULES = "sorted(m for m in __import__('sys').modules if m.startswith('test_'))"
-
-
 @pytest.fixture(scope="module")
 def swept(toys, tmp_path_factory):
     """The toy config swept on two fresh worker processes (a LocalCluster of its own)."""
-    from distributed import Client, LocalCluster
-
     cfg = config_from_dict(TOY_CONFIG)
     store = tmp_path_factory.mktemp("toy") / "toy.zarr"
-    with (
-        LocalCluster(
-            n_workers=2, threads_per_worker=1, processes=True, dashboard_address="127.0.0.1:0"
-        ) as cluster,
-        Client(cluster) as client,
-    ):
-        report = run_sweep(cfg, store, quiet=True, name="toy", client=client)
-        imported = client.run(eval, ASK_TEST_MODULES)
+    report, imported = sweep_on_fresh_workers(cfg, store, "toy")
     assert report.chunks_computed == 4 and report.points_computed == 24
     assert len(imported) == 2 and all(v == [] for v in imported.values()), imported
     return cfg, store

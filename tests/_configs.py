@@ -8,13 +8,30 @@ N_POINTS = 4 * 3 * 10 * 2 * 2
 N_CHUNKS = 4 * 3 * 4
 
 
+#: the small sweep's grid, each value as TOML
+SMALL_GRID = {
+    "E0": "[8.0, 16.0, 24.0, 32.0]",
+    "P0": "[-0.6, 0.0, 0.6]",
+    "Delta0": "{start = 0.0, stop = 6.283185307179586, num = 10, endpoint = false}",
+    "i0": "[0.1, 0.35]",
+    "eta": "[0.2, 1.0]",
+}
+
+
 def small_sweep(
-    kind: str = "full", *, t_end: float = 3.0, chunk_points: int = 12, extra: str = ""
+    kind: str = "full",
+    *,
+    t_end: float = 3.0,
+    chunk_points: int = 12,
+    grid: dict[str, str] | None = None,
+    extra: str = "",
 ) -> str:
     """The 480-point sweep (4 E0 x 3 P0 x 10 Delta0 x 2 i0 x 2 eta, small magnets, the
-    feedback_decay law) as TOML text, with model ``kind``, ``t_end`` in s, ``chunk_points``
-    and ``extra`` TOML appended (more sections). With the defaults: 48 small chunks, so a run
-    is under way long enough to be disturbed while each chunk is still cheap."""
+    feedback_decay law) as TOML text, with model ``kind``, ``t_end`` in s, ``chunk_points``,
+    ``grid`` (TOML values replacing those of SMALL_GRID) and ``extra`` TOML appended (more
+    sections). With the defaults: 48 small chunks, so a run is under way long enough to be
+    disturbed while each chunk is still cheap."""
+    lines = "\n".join(f"{k} = {v}" for k, v in {**SMALL_GRID, **(grid or {})}.items())
     return f"""\
 [model]
 kind = "{kind}"
@@ -28,11 +45,7 @@ dt = 1e-3
 t_end = {t_end!r}
 
 [grid]
-E0 = [8.0, 16.0, 24.0, 32.0]
-P0 = [-0.6, 0.0, 0.6]
-Delta0 = {{start = 0.0, stop = 6.283185307179586, num = 10, endpoint = false}}
-i0 = [0.1, 0.35]
-eta = [0.2, 1.0]
+{lines}
 
 [run]
 chunk_points = {chunk_points}
@@ -42,17 +55,17 @@ chunk_points = {chunk_points}
 #: the default small sweep
 CONFIG = small_sweep()
 
+#: 8 points (2 E0 x 4 Delta0, one P0, i0 and eta)
+TINY_GRID = {
+    "E0": "[8.0, 24.0]",
+    "P0": "[0.0]",
+    "Delta0": "{start = 0.0, stop = 6.283185307179586, num = 4, endpoint = false}",
+    "i0": "[0.35]",
+    "eta": "[0.2]",
+}
+
 
 def tiny_sweep(**kw) -> str:
-    """The small sweep cut to 8 points (2 E0 x 4 Delta0, one P0, i0, eta) in 4 chunks of 2
-    (``small_sweep``'s keywords): a resume that recomputes one chunk takes moments."""
-    text = small_sweep(**{"chunk_points": 2, **kw})
-    for old, new in (
-        ("E0 = [8.0, 16.0, 24.0, 32.0]", "E0 = [8.0, 24.0]"),
-        ("P0 = [-0.6, 0.0, 0.6]", "P0 = [0.0]"),
-        ("num = 10", "num = 4"),
-        ("i0 = [0.1, 0.35]", "i0 = [0.35]"),
-        ("eta = [0.2, 1.0]", "eta = [0.2]"),
-    ):
-        text = text.replace(old, new)
-    return text
+    """The small sweep cut to 8 points in 4 chunks of 2 (``small_sweep``'s keywords): a resume
+    that recomputes one chunk takes moments."""
+    return small_sweep(**{"chunk_points": 2, "grid": TINY_GRID, **kw})

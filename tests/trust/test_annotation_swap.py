@@ -31,31 +31,18 @@ from sweep.trust.certify import run_certify
 from sweep.trust.refine import coord_label, run_refine
 from tests._cli import start_sweep, wait_for, wait_group_gone
 from tests._cli import sweep as sweep_cli
+from tests._configs import small_sweep
 from tests._pause import changes, pause_env
 
 #: 72 points in 6 chunks; eta's two values agree to 6 digits (B16)
-CONFIG = """\
-[model]
-kind = "full"
-magnets = "small"
-
-[control]
-law = "feedback_decay"
-
-[integrator]
-dt = 1e-3
-t_end = 3.0
-
-[grid]
-E0 = [8.0, 16.0, 24.0]
-P0 = [-0.6, 0.0, 0.6]
-Delta0 = {start = 0.0, stop = 6.283185307179586, num = 4, endpoint = false}
-i0 = 0.35
-eta = [0.2, 0.2000001]
-
-[run]
-chunk_points = 12
-"""
+CONFIG = small_sweep(
+    grid={
+        "E0": "[8.0, 16.0, 24.0]",
+        "Delta0": "{start = 0.0, stop = 6.283185307179586, num = 4, endpoint = false}",
+        "i0": "0.35",
+        "eta": "[0.2, 0.2000001]",
+    }
+)
 #: the re-certification that is killed (the store is first certified in full)
 NEW = ("--fraction", "0.5", "--seed", "1")
 CERTIFY = ("certified", "t_reach_shift")

@@ -17,29 +17,19 @@ from sweep.run.execute import run_sweep
 from sweep.run.status import status_text
 from sweep.trust.certify import run_certify, summary
 from tests._cli import sweep as sweep_cli
+from tests._configs import small_sweep
 
-CONFIG = """\
-[model]
-kind = "full"
-magnets = "small"
-
-[control]
-law = "feedback_decay"
-
-[integrator]
-dt = 1e-3
-t_end = 6.0
-
-[grid]
-E0 = [10.0, 20.0, 30.0]
-P0 = [-0.5, 0.0, 0.5]
-Delta0 = {start = 0.0, stop = 6.283185307179586, num = 8, endpoint = false}
-i0 = [0.2, 0.35]
-eta = 0.2
-
-[run]
-chunk_points = 48
-"""
+CONFIG = small_sweep(
+    t_end=6.0,
+    chunk_points=48,
+    grid={
+        "E0": "[10.0, 20.0, 30.0]",
+        "P0": "[-0.5, 0.0, 0.5]",
+        "Delta0": "{start = 0.0, stop = 6.283185307179586, num = 8, endpoint = false}",
+        "i0": "[0.2, 0.35]",
+        "eta": "0.2",
+    },
+)
 #: a step 100 times the default: RK4 at 1/7 of the pendulum period (Omega = 9.4 rad/s)
 COARSE = ["integrator.dt=0.1"]
 

@@ -104,3 +104,21 @@ def test_sweep_run_refuses_the_issues_e0_and_writes_nothing(tmp_path, capsys):
     assert rc == 2 and len(err.splitlines()) == 1 and "grid.E0 = 1e+308" in err, err
     assert f"E0 <= {math.floor(1.44 * SMALL.mgs / SMALL.J / 1.5 * 1e4) / 1e4:g}" in err, err
     assert not (tmp_path / "s.zarr").exists()
+
+
+@pytest.mark.parametrize("P0", [-0.9, 0.9])
+def test_the_largest_allowed_e0_swings_the_kernels_state_to_phi_max(P0):
+    """The bound against the kernels' own map (15), not a restatement of its formula: the
+    state of (largest E0, P0, any Delta0) reaches |phi_j| = phi_max, to the 6 digits the
+    message gives, at its fast phase delta of largest swing; a larger E0 swings beyond."""
+    with pytest.raises(ConfigError) as err:
+        config({"kind": "full"}, {"E0": [1e308], "P0": [P0], "Delta0": [0.0, 3.0]})
+    e_max = largest(str(err.value))
+    omega = math.sqrt(SMALL.mgs / SMALL.J)
+    delta = np.linspace(0.0, 2.0 * np.pi, 4097)
+    for Delta0 in (0.0, 3.0):
+        y = np.asarray(K.state_from_epd(e_max, P0, Delta0, delta, omega))
+        swing = max(np.abs(y[0]).max(), np.abs(y[2]).max())
+        assert swing == pytest.approx(1.2, rel=1e-5) and swing <= 1.2 * (1 + 1e-12), swing
+        y = np.asarray(K.state_from_epd(e_max * 1.001, P0, Delta0, delta, omega))
+        assert max(np.abs(y[0]).max(), np.abs(y[2]).max()) > 1.2

@@ -18,7 +18,14 @@ from collections.abc import Iterable
 
 import numpy as np
 
-__all__ = ["PrecisionError", "check_dtype", "configure_jax", "cpu_features", "xla_cpu_flags"]
+__all__ = [
+    "PrecisionError",
+    "check_dtype",
+    "configure_jax",
+    "cpu_features",
+    "xla_cpu_flags",
+    "xla_max_isa",
+]
 
 #: where Linux lists the CPU's feature flags
 CPUINFO = "/proc/cpuinfo"
@@ -71,8 +78,9 @@ def xla_cpu_flags(features: Iterable[str] | None = None) -> tuple[str, ...]:
     return ("--xla_cpu_prefer_vector_width=512",) if "avx512f" in feats else ()
 
 
-def _max_isa(flags: str) -> str | None:
-    """The ISA XLA_FLAGS caps XLA:CPU at (--xla_cpu_max_isa=AVX2, ...), upper case, or None."""
+def xla_max_isa(flags: str) -> str | None:
+    """xla_max_isa(flags) -> the ISA an XLA_FLAGS string caps XLA:CPU at
+    (``--xla_cpu_max_isa=AVX2``, ...), upper case, or None."""
     for f in flags.split():
         if _flag_name(f) == "xla_cpu_max_isa" and "=" in f:
             return f.split("=", 1)[1].upper()
@@ -110,7 +118,7 @@ def configure_jax(*, x64: bool = True, features: Iterable[str] | None = None) ->
     """
     current = os.environ.get("XLA_FLAGS", "")
     feats = cpu_features() if features is None else frozenset(f.lower() for f in features)
-    cap = _max_isa(current)
+    cap = xla_max_isa(current)
     if cap is not None and not cap.startswith("AVX512"):  # an ISA capped below AVX-512
         feats = frozenset(f for f in feats if not f.startswith("avx512"))
     flags = merged_xla_flags(current, xla_cpu_flags(feats))

@@ -63,14 +63,6 @@ def _version(name: str) -> str:
         return "unknown"
 
 
-def _max_isa(flags: str) -> str | None:
-    for f in flags.split():
-        name, _, value = f.lstrip("-").partition("=")
-        if name == "xla_cpu_max_isa" and value:
-            return value.upper()
-    return None
-
-
 def instruction_set(features: frozenset[str], flags: str, machine: str) -> str:
     """instruction_set(features, flags, machine) -> e.g. "x86_64 AVX2": the best tier of the
     CPU's ``features`` capped by ``--xla_cpu_max_isa`` in ``flags`` (x86; a cap at or above
@@ -84,7 +76,7 @@ def instruction_set(features: frozenset[str], flags: str, machine: str) -> str:
     for i, (_, needs) in enumerate(_X86_TIERS):
         if all(f in features for f in needs):
             rank = i
-    cap = _max_isa(flags)
+    cap = kernels.xla_max_isa(flags)
     if cap is not None and cap in names[:-1]:
         rank = min(rank, names.index(cap))
     return f"{machine} {names[rank] if rank >= 0 else 'baseline'}"

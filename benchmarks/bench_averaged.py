@@ -59,11 +59,11 @@ def interior(labels: np.ndarray, axes: tuple[int, ...], periodic: tuple[int, ...
 def kernel_child(payload: dict) -> dict[str, float]:
     """Child side: points per second of ``evaluate_points`` alone on one pinned core, per run:
     the full model on a random subset of ``n_full`` grid points, the averaged model on all."""
-    from sweep.run.workers import pin_process
+    from sweep.engine.workers import pin_process
 
     pin_process(min(os.sched_getaffinity(0)))  # before JAX starts: a one-thread XLA pool
     from sweep.config import load_config
-    from sweep.run.batch import evaluate_points
+    from sweep.engine.batch import evaluate_points
 
     chunk = payload["chunk"]
     rates = {}

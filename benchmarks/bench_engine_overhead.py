@@ -1,5 +1,5 @@
 """What the sweep engine costs on top of the integrator: `sweep run` end to end against
-`sweep.run.batch.evaluate_points` alone, on the same points, chunks and number of processes.
+`sweep.engine.batch.evaluate_points` alone, on the same points, chunks and number of processes.
 
     python benchmarks/bench_engine_overhead.py                 # the default job (2 workers)
     python benchmarks/bench_engine_overhead.py --quick         # a 48-point grid, t_end = 2 s
@@ -54,7 +54,7 @@ def steps_taken(t_stop, cfg) -> int:
 
 def _eval_chunk(job):
     """One chunk through evaluate_points, as a pool task: returns (steps, seconds)."""
-    from sweep.run.batch import evaluate_points
+    from sweep.engine.batch import evaluate_points
 
     cfg, grid, chunk = job
     t0 = time.perf_counter()
@@ -67,7 +67,7 @@ def _eval_chunk(job):
 def _pool_init(cores):
     """Set a pool process up as a sweep worker is: one core of its own (taken from the
     queue before JAX starts), float64, the compilation cache of $MAGPEND_SWEEP_JAX_CACHE."""
-    from sweep.run.workers import setup_worker_process
+    from sweep.engine.workers import setup_worker_process
 
     setup_worker_process(cores.get())
 
@@ -77,7 +77,7 @@ def child_baseline(payload: dict) -> dict:
     import multiprocessing as mp
 
     from sweep.config import load_config
-    from sweep.run.workers import local_cores
+    from sweep.engine.workers import local_cores
     from sweep.store import Grid
 
     cfg = load_config(payload["config"], payload["sets"])

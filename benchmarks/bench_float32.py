@@ -28,7 +28,7 @@ def main(argv=None) -> int:
     n, t_end, repeats = args.points, args.t_end, args.repeats
     H.jax_process()
     from sweep.config import config_from_dict
-    from sweep.run.batch import evaluate_points
+    from sweep.engine.batch import evaluate_points
 
     rng = np.random.default_rng(3)
     pts = {

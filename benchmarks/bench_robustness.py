@@ -84,10 +84,10 @@ def _points(n: int, seed: int) -> dict[str, np.ndarray]:
 
 def kernel_child(payload: dict) -> dict:
     """Child side: seconds and trajectory-steps of each case, ``repeats`` alternating rounds."""
-    from sweep.run.workers import pin_process
+    from sweep.engine.workers import pin_process
 
     pin_process(min(os.sched_getaffinity(0)))  # before JAX starts: a one-thread XLA pool
-    from sweep.run.batch import evaluate_points
+    from sweep.engine.batch import evaluate_points
 
     n, S, lanes = payload["points"], payload["samples"], payload["lanes"]
     out: dict = {}

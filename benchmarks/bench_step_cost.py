@@ -301,7 +301,7 @@ def compile_cost(payload: dict) -> dict:
     logger.addHandler(handler)
     logger.setLevel(logging.DEBUG)
     from sweep.config import load_config
-    from sweep.run.batch import evaluate_points
+    from sweep.engine.batch import evaluate_points
     from sweep.store import Grid
 
     cfg = load_config(payload["config"])

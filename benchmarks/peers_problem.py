@@ -58,7 +58,7 @@ class BenchProblem:
         The peers implement the full model, the ``feedback`` law (22) for target 2, float64:
         a config asking for anything else is a ValueError naming the key.
         """
-        from sweep.run.batch import rig_params
+        from sweep.engine.batch import rig_params
 
         need = {
             "model.kind": (cfg.model.kind, "full"),

@@ -1,7 +1,7 @@
 """Process setup for JAX, done by entry points, never by an import: float64 and XLA:CPU flags.
 
 ``configure_jax()`` is the one function that changes process state: the CLI, the Dask worker
-setup (``sweep.run.workers.setup_worker_process``), the test conftest and the benchmarks call it
+setup (``sweep.engine.workers.setup_worker_process``), the test conftest and the benchmarks call it
 before JAX first computes. Importing ``kernels`` changes nothing.
 
 XLA options that depend on the CPU are chosen from the CPU's features (``cpu_features``), so

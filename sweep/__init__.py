@@ -6,7 +6,7 @@ The packages, by layer (each imports only those below it; docs/ARCHITECTURE.md):
 (``studies``, ``trust``); none of them imports JAX.
 """
 
-from . import studies, trust  # noqa: F401 (their products register with sweep.run.products)
+from . import studies, trust  # noqa: F401 (their products register with sweep.engine.products)
 from .config import Config, ConfigError, load_config
 
 __all__ = ["Config", "ConfigError", "Problem", "evaluate_points", "load_config"]
@@ -15,7 +15,7 @@ __all__ = ["Config", "ConfigError", "Problem", "evaluate_points", "load_config"]
 def __getattr__(name: str):
     # batch imports JAX: loaded on first use, so that the CLI client stays free of it
     if name in ("Problem", "evaluate_points"):
-        from .run import batch
+        from .engine import batch
 
         return getattr(batch, name)
     raise AttributeError(f"module 'sweep' has no attribute {name!r}")

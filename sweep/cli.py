@@ -52,9 +52,9 @@ def build_parser() -> argparse.ArgumentParser:
 def main(argv: list[str] | None = None) -> int:
     """main(argv=None) -> exit code of `sweep ARGV...` (argparse errors exit 2 directly).
 
-    Ctrl-C, SIGTERM and SIGHUP (``sweep.run.interrupts``) print one line and exit 128 + the
+    Ctrl-C, SIGTERM and SIGHUP (``sweep.engine.interrupts``) print one line and exit 128 + the
     signal's number (130, 143, 129)."""
-    from .run.interrupts import exit_code, signals_as_interrupts
+    from .engine.interrupts import exit_code, signals_as_interrupts
 
     args = build_parser().parse_args(argv)
     args.argv = list(sys.argv[1:] if argv is None else argv)  # for the outputs' provenance

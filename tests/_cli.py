@@ -135,7 +135,7 @@ def reference(cfg) -> dict[str, np.ndarray]:
     """Every metric of cfg's grid, from one evaluate_points call on all points at once, in
     store dtypes and grid shape: what any store of cfg must hold, value for value."""
     import kernels as K
-    from sweep.run.batch import evaluate_points
+    from sweep.engine.batch import evaluate_points
     from sweep.store import encode_metrics
 
     coords = cfg.grid_coords()
@@ -235,7 +235,7 @@ def sweep_on_fresh_workers(cfg, store: Path, name: str):
     imported}): records registered in a test file must reach the workers by value."""
     from distributed import Client, LocalCluster
 
-    from sweep.run.execute import run_sweep
+    from sweep.engine.execute import run_sweep
 
     with (
         LocalCluster(

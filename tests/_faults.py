@@ -11,7 +11,7 @@ package). The faults are chosen by the JSON in $MAGPEND_TEST_FAULTS, for example
   ``DIR/hold-result`` ("committed" or the exception's class name);
 - delay_s: every task waits this long before it commits (a slow chunk that costs no CPU;
   the chunk tasks of `sweep run`, of the multi-fidelity averaged pass and of `sweep compare`);
-- batch_delay_s: every dense batch (``sweep.run.points.evaluate_batch``: the multi-fidelity
+- batch_delay_s: every dense batch (``sweep.engine.points.evaluate_batch``: the multi-fidelity
   full pass, certify, refine) waits this long before it computes;
 - batch_oserror_once: the first batch (across all workers) raises OSError;
 - full_after: after this many commits every commit fails with ENOSPC (a disk that fills).
@@ -35,8 +35,8 @@ def dask_setup(worker) -> None:
     spec = json.loads(os.environ.get("MAGPEND_TEST_FAULTS", "{}"))
     if not spec:
         return
-    import sweep.run.points as pointwork
-    import sweep.run.tasks as tasks
+    import sweep.engine.points as pointwork
+    import sweep.engine.tasks as tasks
     import sweep.trust.compare as compare
     import sweep.trust.multifidelity as multifidelity
 

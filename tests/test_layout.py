@@ -22,15 +22,15 @@ MAX_KERNEL_PARAMETERS = 6
 MAY_IMPORT = {
     "sweep.config": set(),
     "sweep.store": {"sweep.config"},
-    "sweep.run": {"sweep.store", "sweep.config"},
-    "sweep.studies": {"sweep.run", "sweep.store", "sweep.config"},
-    "sweep.trust": {"sweep.run", "sweep.store", "sweep.config"},
-    "sweep.views": {"sweep.run", "sweep.store", "sweep.config"},
+    "sweep.engine": {"sweep.store", "sweep.config"},
+    "sweep.studies": {"sweep.engine", "sweep.store", "sweep.config"},
+    "sweep.trust": {"sweep.engine", "sweep.store", "sweep.config"},
+    "sweep.views": {"sweep.engine", "sweep.store", "sweep.config"},
     "sweep.commands": {
         "sweep.views",
         "sweep.trust",
         "sweep.studies",
-        "sweep.run",
+        "sweep.engine",
         "sweep.store",
         "sweep.config",
     },
@@ -134,7 +134,7 @@ def _cycles(edges: dict[str, set[str]]) -> list[list[str]]:
 
 
 def _package(module: str) -> str:
-    """The sweep subpackage a module belongs to (sweep.run.batch -> sweep.run), or the
+    """The sweep subpackage a module belongs to (sweep.engine.batch -> sweep.engine), or the
     module itself (sweep.cli, kernels._rk)."""
     parts = module.split(".")
     candidate = ".".join(parts[:2])
@@ -144,8 +144,8 @@ def _package(module: str) -> str:
 
 def test_the_checks_see_the_code():
     """The parse finds the packages and their imports (a broken walk passes nothing)."""
-    assert {"kernels", "sweep", "sweep.run.execute", "sweep.config.schema"} <= set(MODULES)
-    assert "sweep.store" in EDGES["sweep.run.execute"]
+    assert {"kernels", "sweep", "sweep.engine.execute", "sweep.config.schema"} <= set(MODULES)
+    assert "sweep.store" in EDGES["sweep.engine.execute"]
     assert _cycles({"a": {"b"}, "b": {"c"}, "c": {"a"}, "d": {"a"}}) == [["a", "b", "c"]]
 
 

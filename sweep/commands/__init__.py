@@ -5,7 +5,7 @@ A command module imports nothing heavy at import time (no JAX, no matplotlib): `
 and ``sweep --help`` load every command module, and the client of a sweep stays JAX-free;
 the handler imports what it needs when it runs. Adding a command is adding a module here
 (``load_commands`` imports every module of this package). May import: every package of sweep
-(views, trust, studies, run, store, config) and kernels; ``sweep.cli`` alone imports this one.
+(views, trust, studies, engine, store, config) and kernels; ``sweep.cli`` alone imports this one.
 """
 
 from __future__ import annotations
@@ -71,7 +71,7 @@ def add_run_options(p: argparse.ArgumentParser, store_help: str, yes_help: str) 
 
 
 def add_allow_mixed(p: argparse.ArgumentParser) -> None:
-    """--allow-mixed: resume a store in another numerical environment (sweep.run.environment)."""
+    """--allow-mixed: resume a store in another numerical environment (sweep.engine.environment)."""
     p.add_argument(
         "--allow-mixed",
         action="store_true",

@@ -19,7 +19,7 @@ def arguments(p: argparse.ArgumentParser) -> None:
 
 def handle(args: argparse.Namespace) -> int:
     from ..config import load_config
-    from ..run.execute import report_run
+    from ..engine.execute import report_run
     from ..trust.compare import default_store, run_compare, summary
 
     cfg = load_config(args.config, args.overrides)

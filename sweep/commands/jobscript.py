@@ -1,5 +1,5 @@
 """`sweep jobscript CONFIG`: print the batch job script of the config's [cluster] (SLURM or
-PBS) that `sweep run` would submit (sweep.run.cluster)."""
+PBS) that `sweep run` would submit (sweep.engine.cluster)."""
 
 from __future__ import annotations
 
@@ -13,7 +13,7 @@ def arguments(p: argparse.ArgumentParser) -> None:
 
 
 def handle(args: argparse.Namespace) -> int:
-    from ..run.cluster import cli_jobscript
+    from ..engine.cluster import cli_jobscript
 
     return cli_jobscript(args)
 

@@ -1,6 +1,6 @@
 """`sweep repair STORE [--config CONFIG] [--workers N] [--scheduler ADDRESS] [-q]
 [--allow-mixed]`: restore a store's damaged documents and coordinates, then recompute exactly
-its damaged and missing chunks with its own config (sweep.run.repair)."""
+its damaged and missing chunks with its own config (sweep.engine.repair)."""
 
 from __future__ import annotations
 
@@ -22,7 +22,7 @@ def arguments(p: argparse.ArgumentParser) -> None:
 
 
 def handle(args: argparse.Namespace) -> int:
-    from ..run.repair import cli_repair
+    from ..engine.repair import cli_repair
 
     return cli_repair(args)
 

@@ -20,8 +20,8 @@ def arguments(p: argparse.ArgumentParser) -> None:
 
 def handle(args: argparse.Namespace) -> int:
     from ..config import load_config
-    from ..run.execute import report_run, run_sweep
-    from ..run.plan import default_store
+    from ..engine.execute import report_run, run_sweep
+    from ..engine.plan import default_store
 
     cfg = load_config(args.config, args.overrides)
     store = Path(args.store) if args.store else default_store(args.config)

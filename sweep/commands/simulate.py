@@ -165,7 +165,7 @@ def handle(args: argparse.Namespace) -> int:
         raise ConfigError(
             f"-o {str(out)!r} exists; add --overwrite to replace it or give another path"
         )
-    from ..run.workers import enable_compile_cache
+    from ..engine.workers import enable_compile_cache
 
     enable_compile_cache()  # the workers' persistent cache: a repeated case compiles once
     from ..views.history import time_history_figure

@@ -40,7 +40,7 @@ def handle(args: argparse.Namespace) -> int:
     out = check_figure_path(args.out or Path("outputs") / f"{stem}.stability.png", "-o")
     import kernels as K
 
-    from ..run.batch import rig_params
+    from ..engine.batch import rig_params
     from ..views.figures import stability_figure
 
     params = K.model_params(rig_params(cfg), cfg.model.friction_eps)

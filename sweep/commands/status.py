@@ -37,11 +37,11 @@ def arguments(p: argparse.ArgumentParser) -> None:
 
 def handle(args: argparse.Namespace) -> int:
     if args.verify:
-        from ..run.repair import cli_verify
+        from ..engine.repair import cli_verify
 
         code = cli_verify(args)
     else:
-        from ..run.status import status_text
+        from ..engine.status import status_text
 
         print(status_text(args.store), end="")
         code = 0

@@ -74,7 +74,7 @@ class Config(StrictSection):
     run: RunSection = RunSection()
     limits: LimitsSection = LimitsSection()
     cluster: ClusterSection = ClusterSection()
-    #: parameter uncertainty (sweep.config.studies, sweep.run.lanes): None, a nominal sweep
+    #: parameter uncertainty (sweep.config.studies, sweep.engine.lanes): None, a nominal sweep
     uncertainty: UncertaintySection | None = key(
         None,
         doc="parameter uncertainty: every grid point is integrated for `samples` rigs drawn "
@@ -82,7 +82,7 @@ class Config(StrictSection):
         "interval, t_reach_mean, t_reach_std and coil_energy_mean (docs/ROBUSTNESS.md); "
         "without it, a nominal sweep",
     )
-    #: sensor and actuator realism (sweep.config.studies, sweep.run.lanes): None, the ideal loop
+    #: sensor and actuator realism (sweep.config.studies, sweep.engine.lanes): None, the ideal loop
     realism: RealismSection | None = key(
         None,
         doc="sensor and actuator realism, each stage off unless given (docs/ROBUSTNESS.md); "

@@ -144,8 +144,8 @@ def variables(metrics: tuple[K.Metric, ...] | None = None) -> dict[str, tuple[st
     Parameters
     ----------
     metrics : tuple of kernels.Metric, optional
-        The records of the store's variables (metric records, or sweep.run.lanes.StoreVar for
-        an uncertain sweep: ``sweep.run.lanes.store_vars``). Default: every registered metric
+        The records of the store's variables (metric records, or sweep.engine.lanes.StoreVar for
+        an uncertain sweep: ``sweep.engine.lanes.store_vars``). Default: every registered metric
         (kernels.METRICS).
 
     Returns

@@ -4,8 +4,8 @@ Owns the uncertain sweep (``uncertainty``: every grid point integrated for sampl
 store holds the per-point success probability with its 95 % Wilson interval and the other
 aggregates, and optionally every metric per sample), registered as the product "uncertain".
 What each lane of such a batch integrates (the draws of the rigs, the sensor and actuator
-inputs of [realism]) is the batch bridge's (``sweep.run.lanes``); the sections and their
-checks are the config's (``sweep.config.studies``). May import: sweep.run, sweep.store,
+inputs of [realism]) is the batch bridge's (``sweep.engine.lanes``); the sections and their
+checks are the config's (``sweep.config.studies``). May import: sweep.engine, sweep.store,
 sweep.config, kernels.
 """
 

@@ -1,7 +1,7 @@
 """The uncertain sweep (a config with [uncertainty]): each grid point integrated for
-``uncertainty.samples`` rigs drawn around the nominal one (``sweep.run.lanes``).
+``uncertainty.samples`` rigs drawn around the nominal one (``sweep.engine.lanes``).
 
-Its store holds, per grid point, the aggregates of ``sweep.run.lanes.AGGREGATES``
+Its store holds, per grid point, the aggregates of ``sweep.engine.lanes.AGGREGATES``
 (success_prob with its 95 % Wilson interval success_lo, success_hi; t_reach_mean and
 t_reach_std over the samples that reached; coil_energy_mean) and, with ``keep_samples``,
 every metric per sample on a trailing ``sample`` dimension held whole in every chunk. The
@@ -16,10 +16,10 @@ from functools import partial
 import numpy as np
 
 from ..config import Config
-from ..run.lanes import AGGREGATES, wilson
-from ..run.products import Product, register_product
-from ..run.records import Records
-from ..run.tasks import compute_chunk
+from ..engine.lanes import AGGREGATES, wilson
+from ..engine.products import Product, register_product
+from ..engine.records import Records
+from ..engine.tasks import compute_chunk
 from ..store import SAMPLE, SAMPLE_ATTRS, Layout, StoreVar
 
 NAME = "uncertain"

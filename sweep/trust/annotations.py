@@ -27,7 +27,7 @@ from typing import Any
 import numpy as np
 
 from ..config import ConfigError, config_from_dict, study_dims
-from ..run.status import register_status_section
+from ..engine.status import register_status_section
 from ..store import inspect_store
 from .basins import boundary_mask, initial_state_axes, percent, periodic_dims, share
 

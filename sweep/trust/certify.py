@@ -141,8 +141,8 @@ def run_certify(
     ConfigError
         Nothing written: not a sweep store, no done point, a bad fraction, a store in use.
     """
-    from ..run.points import evaluate_on_workers, worker_client
-    from ..run.records import Records
+    from ..engine.points import evaluate_on_workers, worker_client
+    from ..engine.records import Records
     from ..store import Grid, StoreLock
     from .annotations import boundary_of, open_sweep_store, require_nominal, write_annotations
 

@@ -5,7 +5,7 @@ The paper answers "does the averaged model predict the full one?" with three tra
 (Figs. 5, 12, 13); this answers it over whole grids. A comparison store is a sweep store of
 its own layout (``store.Layout``): one chunk task integrates both models on its block and
 commits it through ``sweep.store.fencing`` like any sweep chunk, so the run has the engine's
-resume, verification, repair, retries, limits and interrupts (``sweep.run.execute.run_sweep``
+resume, verification, repair, retries, limits and interrupts (``sweep.engine.execute.run_sweep``
 with ``PRODUCT``, registered as the product "compare"). Its variables:
 
 - ``success_full``, ``success_averaged``: each model's `success`;
@@ -33,9 +33,9 @@ import numpy as np
 import kernels as K
 
 from ..config import COMPARED_KINDS, INITIAL_DIMS, Config, ConfigError
-from ..run.execute import RunReport, run_sweep
-from ..run.products import Product, register_product
-from ..run.records import Records, unpack
+from ..engine.execute import RunReport, run_sweep
+from ..engine.products import Product, register_product
+from ..engine.records import Records, unpack
 from ..store import Grid, Layout, write_chunk
 
 _FLAG = {"flag_values": [0, 1], "flag_meanings": "false true"}
@@ -71,7 +71,7 @@ def compare_chunk(
     """compare_chunk(store, cfg, grid, chunk, records, epoch) -> summary: both models on one
     chunk, its block of the comparison store committed under ``epoch`` (``done`` last).
     Runs on a worker."""
-    from ..run.batch import evaluate_points
+    from ..engine.batch import evaluate_points
 
     t0 = time.perf_counter()
     recs = unpack(records)
@@ -154,7 +154,7 @@ def run_compare(
     command, invocation) -> RunReport.
 
     Creates or resumes the comparison store and computes the chunks its data do not prove
-    (``sweep.run.execute.run_sweep`` with ``PRODUCT``: the same arguments, checks and errors).
+    (``sweep.engine.execute.run_sweep`` with ``PRODUCT``: the same arguments, checks and errors).
 
     Raises
     ------
@@ -193,7 +193,7 @@ def summary(store: str | Path, limit: int = 8) -> str:
     ConfigError
         Not a comparison store.
     """
-    from ..run.status import resume_command
+    from ..engine.status import resume_command
     from ..store import inspect_store, open_group, read_chunks
     from .annotations import boundary_of, by_value_table
     from .basins import percent, share

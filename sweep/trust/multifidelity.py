@@ -8,7 +8,7 @@ fenced, checksummed chunk commit under the run's epoch (``sweep.store.fencing``)
    commits every metric variable and ``success_averaged`` (renamed last) and leaves
    ``decided_by`` and ``done`` unwritten: the chunk is *staged* (``sweep.store.integrity``).
 2. *Full pass* (on the client, once every chunk's averaged pass is proven): the untrusted
-   points, packed into dense batches wherever they lie on the grid (``sweep.run.points``: one
+   points, packed into dense batches wherever they lie on the grid (``sweep.engine.points``: one
    task per batch of up to ``multifidelity.batch_points`` points, padded with dead lanes,
    retried like chunks), integrated with the full model. Their results are committed chunk
    by chunk at least every ``multifidelity.checkpoint_s`` seconds: the metric variables with
@@ -54,9 +54,9 @@ import numpy as np
 import kernels as K
 
 from ..config import MULTIFIDELITY, Config
-from ..run.execute import ChunksFailed
-from ..run.products import Product, register_product
-from ..run.records import Records, unpack
+from ..engine.execute import ChunksFailed
+from ..engine.products import Product, register_product
+from ..engine.records import Records, unpack
 from ..store import (
     DONE,
     Grid,
@@ -112,7 +112,7 @@ def task(
     ``success_averaged`` (renamed last), fenced by ``epoch``; ``done`` and ``decided_by``
     stay unwritten (the full pass completes the chunk).
     """
-    from ..run.batch import evaluate_points  # JAX: loaded on the worker, never in the client
+    from ..engine.batch import evaluate_points  # JAX: loaded on the worker, never in the client
 
     t0 = time.perf_counter()
     recs = unpack(records)
@@ -338,8 +338,8 @@ def full_pass(
     """
     from tqdm.auto import tqdm
 
-    from ..run.interrupts import ignoring_signals
-    from ..run.points import Batcher
+    from ..engine.interrupts import ignoring_signals
+    from ..engine.points import Batcher
 
     t0 = time.perf_counter()
     store = Path(store)

@@ -290,8 +290,8 @@ def run_refine(
     """
     import xarray as xr
 
-    from ..run.points import evaluate_on_workers, worker_client
-    from ..run.records import Records
+    from ..engine.points import evaluate_on_workers, worker_client
+    from ..engine.records import Records
     from ..store import StoreLock
     from ..store.dataset import parse_sel
     from .annotations import open_sweep_store, require_nominal, write_group

@@ -3,6 +3,6 @@ paper's figures (phase portraits, the equilibrium types) and the reproduction re
 trajectory (`sweep simulate`), one point of a store, and the labels and units they all print.
 
 Draws and reports only: the physics is ``kernels``', the numbers come from stores and from
-``sweep.run.batch``. May import: sweep.run, sweep.store, sweep.config, kernels; matplotlib
+``sweep.engine.batch``. May import: sweep.engine, sweep.store, sweep.config, kernels; matplotlib
 only inside the functions that draw.
 """

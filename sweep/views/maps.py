@@ -85,7 +85,7 @@ class BasinMap:
     #: the number of values of each dimension in ``reduced``
     reduced_sizes: dict[str, int] = field(default_factory=dict)
     #: (lo, hi) of a probability's 95 % interval along x (1-D maps of success_prob): the
-    #: stored Wilson interval, or the pooled one over the reduced points (sweep.run.lanes)
+    #: stored Wilson interval, or the pooled one over the reduced points (sweep.engine.lanes)
     band: tuple[xr.DataArray, xr.DataArray] | None = None
 
 
@@ -221,7 +221,7 @@ def basin_map(
             )
             band = (lo.where(any_done), hi.where(any_done))
         elif "samples" in ds.attrs:  # the pooled interval of every sampled rig of the x cell
-            from ..run.lanes import wilson
+            from ..engine.lanes import wilson
 
             n_done = to_map((done == 1).astype(np.float64), "sum")
             trials = n_done * int(ds.attrs["samples"])

@@ -169,7 +169,7 @@ class Context:
         return self._runs[key]
 
     def params(self, name: str) -> K.ModelParams:
-        from ..run.batch import rig_params
+        from ..engine.batch import rig_params
 
         cfg = self.config(name)
         return K.model_params(rig_params(cfg), cfg.model.friction_eps)

@@ -24,8 +24,8 @@ import xarray as xr
 import kernels as K
 
 from ..config import COMPARED_KINDS, Config, ConfigError, describe_studies
-from ..run.batch import Problem, gains, rig_params, thresholds
-from ..run.lanes import realism_inputs
+from ..engine.batch import Problem, gains, rig_params, thresholds
+from ..engine.lanes import realism_inputs
 from ..store import CONVENTIONS, atomic_write, software_version
 
 _SERIES_ATTRS: dict[str, tuple[str, str]] = {

@@ -204,7 +204,7 @@ def test_engine_overhead_baseline_counts_the_averaged_models_steps():
     steps, _ = BEO._eval_chunk((cfg, grid, 0))
     # every trajectory runs 2 s of averaged_dt = 0.1 s steps at most: 4 x 20 in all
     assert 0 < steps <= grid.size * round(2.0 / cfg.integrator.averaged_dt)
-    from sweep.run.batch import evaluate_points
+    from sweep.engine.batch import evaluate_points
 
     t_stop = evaluate_points(cfg, grid.points(0), pad_to=grid.capacity)["t_stop"]
     assert steps == int(np.rint(np.asarray(t_stop) / cfg.integrator.averaged_dt).sum())

@@ -23,7 +23,7 @@ from hypothesis import HealthCheck, given, settings
 from hypothesis import strategies as st
 
 from sweep import cli
-from sweep.run import execute
+from sweep.engine import execute
 from tests._cli import sweep as sweep_subprocess
 from tests._cli import tree
 

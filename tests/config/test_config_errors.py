@@ -163,9 +163,9 @@ def test_a_valid_config_of_the_table_runs(tmp_path):
 
 def test_run_of_a_bad_config_exits_2(tmp_path):
     try:
-        importlib.import_module("sweep.run.execute")
+        importlib.import_module("sweep.engine.execute")
     except ImportError:
-        pytest.skip("sweep.run.execute is not importable yet")
+        pytest.skip("sweep.engine.execute is not importable yet")
     (tmp_path / "case.toml").write_text(VALID + "[grid]\nE0 = {start = 1.0, stop = 2.0}\n")
     before = tree(tmp_path)
     proc = run_sweep("run", "case.toml", "-o", "store/s.zarr", cwd=tmp_path)

@@ -10,7 +10,7 @@ import pytest
 
 import kernels as K
 from sweep.config import Config
-from sweep.run.batch import evaluate_points
+from sweep.engine.batch import evaluate_points
 
 rng = np.random.default_rng(1)
 

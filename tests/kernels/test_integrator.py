@@ -102,7 +102,7 @@ def test_algebraic_smooth_sign_keeps_the_labels_of_tanh(small):
 
 def test_friction_smoothing_of_the_config_reaches_the_integrator():
     from sweep.config import config_from_dict
-    from sweep.run.batch import Problem, evaluate_points
+    from sweep.engine.batch import Problem, evaluate_points
 
     base = {"integrator": {"t_end": 1.0}, "control": {"law": "feedback"}}
     pts = {k: np.array(v) for k, v in dict(E0=[30.0, 12.0], P0=[0.02, 0.4], Delta0=[3.1, 1.0],

@@ -14,7 +14,7 @@ from scipy.integrate import solve_ivp
 
 import kernels as K
 from sweep.config import ConfigError, config_from_dict
-from sweep.run.batch import evaluate_points
+from sweep.engine.batch import evaluate_points
 
 BASE = {
     "control": {"law": "feedback_decay", "i0": 0.35, "eta": 0.2},

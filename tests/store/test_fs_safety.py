@@ -16,7 +16,7 @@ from pathlib import Path
 import pytest
 
 from sweep.config import ConfigError, load_config
-from sweep.run.execute import run_sweep
+from sweep.engine.execute import run_sweep
 from sweep.store import STAGING_NAME, Grid, UnsafeStore, chunk_file, temp_sibling
 from tests._cli import snapshot, sweep
 from tests._configs import tiny_sweep

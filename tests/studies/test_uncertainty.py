@@ -1,4 +1,4 @@
-"""Parameter uncertainty ([uncertainty], sweep.run.lanes): the counter-based draws, the Wilson
+"""Parameter uncertainty ([uncertainty], sweep.engine.lanes): the counter-based draws, the Wilson
 interval, zero spread against the nominal sweep value for value, the nominal-observer
 semantics, the store schema, `sweep status` and `sweep plot`, and determinism over chunks,
 workers, a kill and resume, and seeds."""
@@ -16,10 +16,17 @@ from scipy.stats import binom
 
 import kernels as K
 from sweep.config import ConfigError, config_from_dict, load_config
-from sweep.run.batch import evaluate_points
-from sweep.run.execute import run_sweep
-from sweep.run.lanes import AGGREGATES, aggregate, draw_index, sample_field, standard_draws, wilson
-from sweep.run.status import status_text
+from sweep.engine.batch import evaluate_points
+from sweep.engine.execute import run_sweep
+from sweep.engine.lanes import (
+    AGGREGATES,
+    aggregate,
+    draw_index,
+    sample_field,
+    standard_draws,
+    wilson,
+)
+from sweep.engine.status import status_text
 from sweep.store import Grid
 from tests._cli import sweep as sweep_cli
 from tests._contract import Case, StoreContract
@@ -216,8 +223,8 @@ def test_the_nominal_controller_differs_from_one_that_knows_the_rig():
     )
     assert not np.array_equal(nom["coil_energy"], true["coil_energy"])
     # controller = "true": every lane is simply its sampled rig, integrated as a nominal one
-    from sweep.run.batch import Problem, thresholds
-    from sweep.run.lanes import sampled_rig
+    from sweep.engine.batch import Problem, thresholds
+    from sweep.engine.lanes import sampled_rig
 
     cfg = _cfg(uncertainty={"samples": 6, "params": spreads, "controller": "true"})
     prob = Problem.from_config(cfg)

@@ -23,9 +23,9 @@ import pytest
 import xarray as xr
 
 from sweep.config import ConfigError, load_config
-from sweep.run.execute import run_sweep
-from sweep.run.repair import verify_text
-from sweep.run.status import status_text
+from sweep.engine.execute import run_sweep
+from sweep.engine.repair import verify_text
+from sweep.engine.status import status_text
 from sweep.store import STAGING_NAME, annotation_leftovers, annotation_variables
 from sweep.trust.certify import run_certify
 from sweep.trust.refine import coord_label, run_refine

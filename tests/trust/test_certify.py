@@ -12,9 +12,9 @@ import pytest
 import xarray as xr
 
 from sweep.config import load_config
-from sweep.run.batch import evaluate_points
-from sweep.run.execute import run_sweep
-from sweep.run.status import status_text
+from sweep.engine.batch import evaluate_points
+from sweep.engine.execute import run_sweep
+from sweep.engine.status import status_text
 from sweep.trust.certify import run_certify, summary
 from tests._cli import sweep as sweep_cli
 from tests._configs import small_sweep

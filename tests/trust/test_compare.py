@@ -11,7 +11,7 @@ import pytest
 import xarray as xr
 
 from sweep.config import load_config
-from sweep.run.batch import evaluate_points
+from sweep.engine.batch import evaluate_points
 from sweep.store import Grid
 from sweep.trust.annotations import boundary_of
 from sweep.trust.compare import run_compare, summary

@@ -18,10 +18,10 @@ import pytest
 import xarray as xr
 
 from sweep.config import ConfigError, load_config
-from sweep.run.batch import evaluate_points
-from sweep.run.execute import run_sweep
-from sweep.run.points import evaluate_batch, pad_width
-from sweep.run.records import Records, pack
+from sweep.engine.batch import evaluate_points
+from sweep.engine.execute import run_sweep
+from sweep.engine.points import evaluate_batch, pad_width
+from sweep.engine.records import Records, pack
 from sweep.store import Grid, chunk_file
 from sweep.trust.entropy import basin_entropy
 from sweep.trust.multifidelity import FULL, Rule

@@ -11,9 +11,9 @@ import pytest
 import xarray as xr
 
 from sweep.config import load_config
-from sweep.run.batch import evaluate_points
-from sweep.run.execute import run_sweep
-from sweep.run.status import status_text
+from sweep.engine.batch import evaluate_points
+from sweep.engine.execute import run_sweep
+from sweep.engine.status import status_text
 from sweep.trust.refine import boundary_points, fine_axis, quadtree, run_refine
 from tests._cli import sweep as sweep_cli
 

@@ -17,7 +17,7 @@ from matplotlib.collections import QuadMesh
 import kernels as K
 from sweep.cli import build_parser
 from sweep.config import ConfigError, config_from_dict, units_tex
-from sweep.run.execute import run_sweep as engine_run
+from sweep.engine.execute import run_sweep as engine_run
 from sweep.store import open_store
 from sweep.views.cost import cost_figure, cost_table, pareto_front
 from sweep.views.history import time_history_figure

@@ -14,7 +14,7 @@ import xarray as xr
 import kernels as K
 from sweep.cli import build_parser
 from sweep.config import ConfigError, load_config
-from sweep.run.batch import Problem, gains, rig_params, thresholds
+from sweep.engine.batch import Problem, gains, rig_params, thresholds
 from sweep.views.simulate import simulate, write_dataset
 from tests._cli import CONFIGS
 from tests._cli import sweep as run_sweep

@@ -9,7 +9,7 @@ status 1 from the start, never active), so every batch of a run compiles one sha
 padding costs only the first segment of the integrator, not a trajectory per padded lane;
 the real lanes' results do not depend on the padding (the kernels never look across lanes).
 
-The module imports no JAX: the task loads ``sweep.run.batch`` on the worker.
+The module imports no JAX: the task loads ``sweep.engine.batch`` on the worker.
 """
 
 from __future__ import annotations
@@ -52,7 +52,7 @@ def evaluate_batch(
     width : int
         Lanes to integrate (>= n); lanes n..width-1 are dead (E0 = NaN).
     records : bytes
-        ``sweep.run.records.pack`` of the law and metric records.
+        ``sweep.engine.records.pack`` of the law and metric records.
 
     Returns
     -------

@@ -12,7 +12,7 @@ import xarray as xr
 
 from sweep import cli
 from sweep.config import load_config
-from sweep.run.batch import evaluate_points
+from sweep.engine.batch import evaluate_points
 from sweep.store import DONE, variables
 
 BLOW_UP = """\

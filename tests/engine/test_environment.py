@@ -18,7 +18,7 @@ import pytest
 import xarray as xr
 
 from sweep.config import load_config
-from sweep.run.environment import (
+from sweep.engine.environment import (
     ATTR,
     KEYS,
     MIXED_ATTR,
@@ -31,9 +31,9 @@ from sweep.run.environment import (
     parse_line,
     process_environment,
 )
-from sweep.run.execute import run_sweep
-from sweep.run.records import Records, pack, unpack
-from sweep.run.status import status_text
+from sweep.engine.execute import run_sweep
+from sweep.engine.records import Records, pack, unpack
+from sweep.engine.status import status_text
 from sweep.store import Grid, chunk_file, refresh_metadata, update_root_attrs
 from tests._cli import env, snapshot, sweep
 from tests._configs import tiny_sweep

@@ -1,6 +1,6 @@
 """The chunk task of a sweep: what a Dask worker runs for one chunk (integrate it, commit its
 block). The module imports no JAX (the client references ``compute_chunk``); the task loads
-``sweep.run.batch`` on the worker."""
+``sweep.engine.batch`` on the worker."""
 
 from __future__ import annotations
 
@@ -48,7 +48,7 @@ def compute_chunk(
     chunk : int
         The chunk number.
     records : bytes
-        The run's law and metric records (``sweep.run.records.pack``).
+        The run's law and metric records (``sweep.engine.records.pack``).
     epoch : str
         The run's epoch token (``sweep.store.fencing``).
     layout : callable

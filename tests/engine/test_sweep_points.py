@@ -23,7 +23,7 @@ import pytest
 import xarray as xr
 
 from sweep.config import load_config
-from sweep.run.execute import run_sweep as engine_run
+from sweep.engine.execute import run_sweep as engine_run
 from sweep.store import Grid, open_group, variables
 from sweep.views.point import store_point
 from tests._cli import REPO, tree

@@ -13,8 +13,8 @@ import pytest
 import xarray as xr
 
 from sweep.config import LEGACY_CORE_DIMS, config_from_dict, core_dims
-from sweep.run.execute import run_sweep
-from sweep.run.status import status_text
+from sweep.engine.execute import run_sweep
+from sweep.engine.status import status_text
 from sweep.store import Grid, create_store, open_store
 from sweep.views.cost import cost_table
 from sweep.views.maps import basin_map, compare_maps, free_gains

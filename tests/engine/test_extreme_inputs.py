@@ -13,7 +13,7 @@ import numpy as np
 import pytest
 
 from sweep.config import ConfigError, config_from_dict
-from sweep.run.batch import evaluate_points
+from sweep.engine.batch import evaluate_points
 from sweep.store import variables
 
 BIG = sys.float_info.max

@@ -2,7 +2,7 @@
 
 A product is one record: the store layout it writes, the chunk task a worker runs for each
 chunk, an optional second pass on the client, its lines in `sweep status`, the line of an
-interrupted run. The engine (``sweep.run.execute``) knows only this record: the nominal sweep
+interrupted run. The engine (``sweep.engine.execute``) knows only this record: the nominal sweep
 registers here, the products of the layers above register themselves (the uncertain sweep in
 ``sweep.studies``, the multi-fidelity sweep and `sweep compare` in ``sweep.trust``), and
 ``product_for`` picks one for a config or a store. A store says which product it is by its

@@ -6,9 +6,9 @@ before anything is created; take the store's lock; create the store atomically i
 the commit lock (``sweep.store.integrity``: damaged chunks are recomputed, a damaged ``done``
 block rebuilt from what the data prove); take a new epoch (``sweep.store.fencing``) so that no
 task of an earlier run can commit any more; check the numerical environment of the run and
-of its workers against the store's and record it (``sweep.run.environment``: another one is
+of its workers against the store's and record it (``sweep.engine.environment``: another one is
 refused unless ``allow_mixed``); submit the product's chunk task for each chunk
-(``sweep.run.products``: the nominal sweep's integrates its chunk with ``evaluate_points``,
+(``sweep.engine.products``: the nominal sweep's integrates its chunk with ``evaluate_points``,
 padded to the chunk capacity so a worker compiles once, and commits its own region from the
 worker); the client only receives small summaries. Then the product's later pass, if any.
 
@@ -173,7 +173,7 @@ def run_sweep(
 
     Creates or resumes the store and computes every chunk its data do not prove done
     (never computed, or damaged: verified on every resume), each on a Dask worker with the
-    law and metric records of this process (``sweep.run.records``), committed under this run's
+    law and metric records of this process (``sweep.engine.records``), committed under this run's
     epoch (``sweep.store.fencing``); then the product's later pass, if it has one (the
     multi-fidelity full pass), under the same epoch.
 
@@ -209,7 +209,7 @@ def run_sweep(
         What the run computes (default ``product_for(cfg)``: the product that claims cfg,
         ``sweep.trust.compare.PRODUCT`` for `sweep compare`).
     allow_mixed : bool
-        Resume a store in another numerical environment (``sweep.run.environment``: jax,
+        Resume a store in another numerical environment (``sweep.engine.environment``: jax,
         jaxlib, XLA_FLAGS, the ISA XLA compiles for, the precision), or with workers of
         several; the store is then marked mixed (``numerics_mixed``). Without it such a run
         is refused before anything changes (EnvironmentMismatch, a ConfigError).
@@ -496,7 +496,7 @@ def _compute(client, cfg, grid, store, todo, report, quiet, epoch, records: Reco
     from tqdm.auto import tqdm
 
     what = report.command
-    blob = pack(records)  # the records travel with every task (sweep.run.records)
+    blob = pack(records)  # the records travel with every task (sweep.engine.records)
     n_todo_points = sum(grid.chunk_size(c) for c in todo)
     n_workers = len(client.nthreads())
     if n_workers == 0:

@@ -15,7 +15,7 @@ from hypothesis import HealthCheck, event, given, settings
 from hypothesis import strategies as st
 
 from sweep.config import ConfigError, config_from_dict
-from sweep.run.cluster import ADDRESS_PLACEHOLDER, WORKER_ENV, job_script
+from sweep.engine.cluster import ADDRESS_PLACEHOLDER, WORKER_ENV, job_script
 from tests._cli import env, sweep_command
 
 #: the prefix of a directive line, per batch kind

@@ -22,9 +22,9 @@ import xarray as xr
 import kernels as K
 from sweep import cli
 from sweep.config import core_dims, dim_attrs, load_config
-from sweep.run.batch import evaluate_points
-from sweep.run.execute import run_sweep
-from sweep.run.status import status_text
+from sweep.engine.batch import evaluate_points
+from sweep.engine.execute import run_sweep
+from sweep.engine.status import status_text
 from sweep.store import LOCK_NAME, Grid, read_done, variables
 from tests._cli import DaskProcesses, snapshot
 from tests._cli import env as _env
@@ -183,7 +183,7 @@ def _chunks_done(store: Path, grid: Grid) -> int:
 READY_RUNNER = """
 import sys
 from sweep import cli  # everything imported before the signal
-from sweep.run import execute
+from sweep.engine import execute
 print("ready", flush=True)
 sys.stdin.readline()
 sys.exit(cli.main(sys.argv[1:]))
@@ -402,7 +402,7 @@ def test_pin_process_pins_every_thread_including_xla_s(tmp_path):
     core = max(os.sched_getaffinity(0))
     code = (
         "import os, threading\n"
-        "from sweep.run.workers import pin_process\n"
+        "from sweep.engine.workers import pin_process\n"
         "threading.Thread(target=lambda: None).start()\n"  # a thread started before pinning
         f"assert pin_process({core})\n"
         "import jax.numpy as jnp\n"
@@ -422,8 +422,8 @@ def test_pin_process_pins_every_thread_including_xla_s(tmp_path):
 def test_local_workers_get_one_core_each():
     from distributed import Client, LocalCluster
 
-    from sweep.run.worker_plugin import setup_workers
-    from sweep.run.workers import local_cores
+    from sweep.engine.worker_plugin import setup_workers
+    from sweep.engine.workers import local_cores
 
     usable = sorted(os.sched_getaffinity(0))
     assert local_cores(len(usable) + 1) is None  # oversubscribed: the OS spreads them

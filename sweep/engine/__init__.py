@@ -1,4 +1,4 @@
-"""sweep.run: the engine of a sweep.
+"""sweep.engine: the engine of a sweep.
 
 Owns planning (the checks of a run's arguments and size, the layout a store takes:
 ``plan``), execution (``execute.run_sweep``: lock, atomic template, verify-and-repair on

@@ -47,7 +47,7 @@ class Records:
         The form the run integrates (the first of a multi-fidelity sweep), bound to the
         config's [model] options.
     environment : tuple of (str, str)
-        The run's numerical environment (``sweep.run.environment.expectation``): a worker in
+        The run's numerical environment (``sweep.engine.environment.expectation``): a worker in
         another one refuses the task (``unpack``); empty: not checked (--allow-mixed).
     """
 

@@ -17,8 +17,8 @@ import xarray as xr
 
 import kernels as K
 from sweep.config import ConfigError, config_from_dict
-from sweep.run.batch import evaluate_points
-from sweep.run.status import status_text
+from sweep.engine.batch import evaluate_points
+from sweep.engine.status import status_text
 from tests._cli import sweep_on_fresh_workers
 
 

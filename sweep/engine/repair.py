@@ -4,7 +4,7 @@
 every variable that the ``done`` mask claims (or that has data without a ``done`` block) and
 reports damage by document and by chunk: exit 0 when the store says only what its data
 prove, 1 otherwise. ``repair`` first restores damaged documents and coordinates
-(``sweep.run.rebuild``), then runs the store's own config through `sweep run` (which
+(``sweep.engine.rebuild``), then runs the store's own config through `sweep run` (which
 verifies, repairs and computes every chunk not proven): the store ends identical to an
 undisturbed run, only damaged and missing chunks computed.
 """

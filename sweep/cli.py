@@ -70,7 +70,7 @@ def main(argv: list[str] | None = None) -> int:
         print(f"sweep {args.command}: {message}", file=sys.stderr)
         return exit_code(err)
     except Exception as err:  # anything else: exit 1 with a message
-        known = type(err).__name__ in ("ChunksFailed", "StoreFenced")
+        known = type(err).__name__ in ("ChunksFailed", "StoreFenced", "WorkersLost")
         what = str(err) if known else f"{type(err).__name__}: {err}"
         print(f"sweep {args.command}: failed: {what}", file=sys.stderr)
         return 1

@@ -48,3 +48,33 @@ def client():
         Client(cluster) as c,
     ):  # fmt: skip
         yield c
+
+
+@pytest.hookimpl(trylast=True)  # after -m and -k have deselected
+def pytest_collection_modifyitems(session, config, items):
+    """The real-Slurm walltime test (tests/cluster) runs last, and its sweep (about 3 minutes
+    that mostly wait on a walltime) starts now in the background, so the suite goes on
+    meanwhile; the run is killed at the end of the session if the test did not end it."""
+    from tests.cluster._slurm import BACKGROUND, WALLTIME_TEST, slurm_answers, start_walltime_run
+
+    last = [item for item in items if item.name == WALLTIME_TEST]
+    if not last or config.option.collectonly or not slurm_answers():
+        return
+    items[:] = [item for item in items if item.name != WALLTIME_TEST] + last
+    start_walltime_run()
+
+    def stop() -> None:
+        proc = BACKGROUND.get("proc")
+        if proc is not None and proc.poll() is None:
+            import signal
+            import subprocess
+
+            os.killpg(proc.pid, signal.SIGTERM)  # the run cancels its jobs as it stops
+            try:
+                proc.wait(timeout=60)
+            except subprocess.TimeoutExpired:
+                os.killpg(proc.pid, signal.SIGKILL)
+                proc.wait()
+        shutil.rmtree(BACKGROUND.get("folder", ""), ignore_errors=True)
+
+    config.add_cleanup(stop)

@@ -2,6 +2,7 @@
 
 from __future__ import annotations
 
+import datetime
 import math
 import re
 import unicodedata
@@ -119,7 +120,19 @@ class ClusterSection(StrictSection):
         "memory / cores",
     )  # fmt: skip
     walltime: str = key("01:00:00", doc="walltime of one job, HH:MM:SS or D-HH:MM:SS")
-    jobs: int = key(1, ge=1, le=10_000, doc="batch jobs to submit")
+    jobs: int = key(
+        1, ge=1, le=10_000, doc="batch jobs to keep: an ended job is replaced while chunks remain"
+    )
+    max_resubmits: int = key(
+        5, ge=0, le=10_000,
+        doc="batch kinds: replacement jobs in a row without a chunk finished before the run ends "
+        "(exit 1, the resume command named)",
+    )  # fmt: skip
+    idle_timeout: float = key(
+        300.0, gt=0, le=7 * 86400, units="s",
+        doc="batch kinds: the run ends (exit 1) after this long with no worker and no pending "
+        "or running job",
+    )  # fmt: skip
     python: str | None = key(
         None, doc="the python of the worker environment (shell-quoted in the worker command)"
     )
@@ -213,6 +226,14 @@ class ClusterSection(StrictSection):
     def job_memory(self) -> str:
         """The memory of one job: ``memory``, or 2 GB per core."""
         return self.memory or f"{2 * self.cores}GB"
+
+    @field_validator("walltime", mode="before")
+    @classmethod
+    def _walltime_as_written(cls, v: Any) -> Any:
+        # TOML reads 01:00:00 unquoted (a file, --set) as a local time: the walltime it means
+        if isinstance(v, datetime.time) and not v.microsecond:
+            return v.strftime("%H:%M:%S")
+        return v
 
     @field_validator("walltime")
     @classmethod

@@ -3,7 +3,7 @@ writer of the config's own shapes."""
 
 from __future__ import annotations
 
-import json
+import copy
 import tomllib
 from pathlib import Path
 from typing import Any
@@ -48,7 +48,7 @@ def apply_overrides(data: dict, overrides: list[str]) -> dict:
     ConfigError
         A bad --set item, or a path through a value that is not a table.
     """
-    data = json.loads(json.dumps(data))  # deep copy of plain TOML data
+    data = copy.deepcopy(data)  # TOML data: tables, lists, scalars, dates and times
     for item in overrides:
         path, value = parse_override(item)
         node = data

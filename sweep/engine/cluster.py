@@ -8,6 +8,8 @@ themselves to one core each (``--preload sweep.worker``), with float64 and one B
 thread set in the job prologue. The scheduler runs inside `sweep run` (on the login node or
 in a small job of its own); ``jobs`` jobs are submitted and the chunks wait until workers
 join, so the store is the same however many join, late or early, and whichever leave.
+Workers retire before their job's walltime (``jobwatch.lifetime_args``) and the run replaces
+jobs that end while chunks remain (``jobwatch.JobWatch``).
 """
 
 from __future__ import annotations
@@ -18,6 +20,7 @@ import sys
 from typing import Any
 
 from ..config import ClusterSection, Config, ConfigError, load_config
+from .jobwatch import JobWatch, lifetime_args, watch
 
 #: environment every batch worker gets (prologue): float64 JAX on the CPU, one thread for
 #: the numeric libraries of a one-thread worker (XLA's own pool is bounded by the pinning)
@@ -67,7 +70,7 @@ def jobqueue_options(c: ClusterSection) -> dict[str, Any]:
         "account": c.account,
         "job_name": "magpend-sweep",
         "job_script_prologue": prologue,
-        "worker_extra_args": ["--preload", "sweep.worker"],
+        "worker_extra_args": ["--preload", "sweep.worker", *lifetime_args(c.walltime)],
         "python": shlex.quote(c.python or sys.executable),
         "job_extra_directives": c.directive_options(),
         "death_timeout": 120,
@@ -102,7 +105,9 @@ def batch_client(cfg: Config, stack):
         opts["log_directory"] = c.log_directory
     cluster = stack.enter_context(cluster_cls(silence_logs=logging.ERROR, **opts))
     cluster.scale(jobs=c.jobs)
-    return stack.enter_context(Client(cluster))
+    client = stack.enter_context(Client(cluster))
+    watch(client, JobWatch(cluster, c, lambda line: print(line, flush=True)))
+    return client
 
 
 def cli_jobscript(args) -> int:

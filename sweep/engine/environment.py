@@ -37,6 +37,7 @@ from typing import Any
 import kernels
 
 from ..config import Config, ConfigError
+from .jobwatch import wait_for_a_worker
 
 #: the keys of an environment, in the order they are reported
 KEYS = ("jax", "jaxlib", "xla_flags", "isa", "precision")
@@ -139,7 +140,7 @@ def worker_environments(client, cfg: Config) -> dict[str, dict[str, str]]:
     has joined (a batch cluster's jobs start after the run; each worker computes its own
     environment once per process)."""
     if not client.nthreads():
-        client.wait_for_workers(1)
+        wait_for_a_worker(client)  # a batch run's jobs are watched meanwhile
     found = client.run(process_environment)
     precision = str(cfg.integrator.precision)
     return {addr: {**env, "precision": precision} for addr, env in sorted(found.items())}

@@ -71,6 +71,7 @@ from .environment import (
 )
 from .interrupts import Interrupted, ignoring_signals, signal_number
 from .jobs import STOP_AFTER_FAILURES, Tasks, log
+from .jobwatch import WorkersLost
 from .plan import (
     check_grid_given,
     check_scheduler,
@@ -83,6 +84,7 @@ from .plan import (
 )
 from .products import Product, product_for
 from .records import Records, pack
+from .status import resume_command
 from .workers import make_client, quiet_logs
 
 
@@ -370,6 +372,11 @@ def run_sweep(
                 stack.close()  # cancel, close the workers, release the lock
             line = (product.saved or _saved_line)(store, grid)
             raise Interrupted(signal_number(err), line) from None
+        except WorkersLost as err:  # a batch run's jobs keep ending (sweep.engine.jobwatch)
+            with ignoring_signals():
+                quiet_logs()
+                stack.close()
+            raise WorkersLost(_lost_line(err, store, grid, command)) from None
     report.wall_s = time.perf_counter() - t_start
     if report.failed:
         _count_saved(store, grid, report, layout)
@@ -478,6 +485,16 @@ def _reopen_later(store: Path, grid: Grid, chunks: list[int], later: str) -> Non
 def _remove_created(store: Path) -> None:
     """Undo the creation of a store this run made (before any chunk was computed)."""
     shutil.rmtree(store, ignore_errors=True)
+
+
+def _lost_line(err: WorkersLost, store: Path, grid: Grid, command: str) -> str:
+    """What ended a batch run without workers, what the store holds, the resume command."""
+    try:
+        n = int(chunks_done(read_done(store), grid).sum())
+    except Exception:
+        n = 0
+    resume = resume_command({"run_command": command} if command else {}, store)
+    return f"{err}; {n} of {grid.n_chunks} chunks saved; resume with: {resume}"
 
 
 def _saved_line(store: Path, grid: Grid) -> str:

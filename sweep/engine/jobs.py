@@ -8,6 +8,7 @@ from collections.abc import Iterator
 from typing import Any, TextIO
 
 from ..store import StoreFenced
+from .jobwatch import watch_of
 
 
 def log(msg: str, stream: TextIO | None = None) -> None:
@@ -31,7 +32,9 @@ class Tasks:
     others go on; then it is given up (``failed``: job -> cause). When ``STOP_AFTER_FAILURES``
     attempts in a row fail (twice the workers, if more), every job left is given up
     (``stopped``: the cause). ``StoreFenced`` is raised at once. ``label`` starts the log lines
-    ("sweep run"), ``name(job)`` names a job in them ("chunk 5").
+    ("sweep run"), ``name(job)`` names a job in them ("chunk 5"). The batch jobs of a
+    watched client (``sweep.engine.jobwatch``) are polled while it waits, and every finished
+    job counts as progress.
     """
 
     def __init__(self, client, run, submit, *, label: str = "sweep run", name=None):
@@ -46,6 +49,7 @@ class Tasks:
         self.meta: dict[Any, tuple[Any, int]] = {}
         self.waiting: list[tuple[float, int, Any, int]] = []  # (due, order, job, attempt)
         self.pending = as_completed()
+        self.watch = watch_of(client)
         self.failed: dict[Any, str] = {}
         self.retried = 0
         self.stopped = ""
@@ -66,11 +70,16 @@ class Tasks:
         while True:
             if self.waiting and self.waiting[0][0] <= time.monotonic():
                 return None
-            if not self.waiting:
+            if not self.waiting and self.watch is None:
                 return next(iter(self.pending))  # blocks; StopIteration: nothing left
             if self.pending.has_ready():
                 return next(iter(self.pending))  # ready: does not block
-            time.sleep(min(0.05, max(0.0, self.waiting[0][0] - time.monotonic())))
+            if self.watch is not None:
+                self.watch.poll()  # WorkersLost: no worker will come
+                if not self.pending.count():
+                    return next(iter(self.pending))  # StopIteration: nothing left
+            due = self.waiting[0][0] - time.monotonic() if self.waiting else 0.05
+            time.sleep(min(0.05, max(0.0, due)))
 
     def results(self) -> Iterator[tuple[Any, Any]]:
         import heapq
@@ -114,6 +123,8 @@ class Tasks:
                     continue
                 in_a_row = 0
                 fut.release()
+                if self.watch is not None:
+                    self.watch.progressed()
                 yield job, result
         except BaseException:
             self.cancel()

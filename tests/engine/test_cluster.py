@@ -172,6 +172,15 @@ echo "Submitted batch job $!"
 FAKE_SCANCEL = """#!/usr/bin/env bash
 kill -TERM -- "-$1" 2>/dev/null || true
 """
+# a stand-in for `squeue --me --states=all --format="%i %T"`: the stand-in's jobs, RUNNING
+# while their process group lives (the run replaces a job that has ended)
+FAKE_SQUEUE = """#!/usr/bin/env bash
+jobs="$(dirname "$0")/jobs"
+[ -f "$jobs" ] || exit 0
+while read -r pid; do
+    if kill -0 -- "-$pid" 2>/dev/null; then echo "$pid RUNNING"; else echo "$pid COMPLETED"; fi
+done < "$jobs"
+"""
 
 
 def test_a_slurm_cluster_through_dask_jobqueue_gives_the_undisturbed_store(tmp_path):
@@ -183,7 +192,7 @@ def test_a_slurm_cluster_through_dask_jobqueue_gives_the_undisturbed_store(tmp_p
     for name, text in (
         ("sbatch", FAKE_SBATCH),
         ("scancel", FAKE_SCANCEL),
-        ("squeue", "#!/bin/sh\n"),
+        ("squeue", FAKE_SQUEUE),
     ):
         (fake / name).write_text(text)
         (fake / name).chmod(0o755)
@@ -207,3 +216,100 @@ def test_a_slurm_cluster_through_dask_jobqueue_gives_the_undisturbed_store(tmp_p
     assert r.returncode == 0, r.stdout + r.stderr + logs
     assert f"computing {N_CHUNKS} chunks" in r.stdout, r.stdout
     assert_store_equals(tmp_path / "slurm.zarr", ref)
+
+
+def test_walltime_and_memory_in_set_are_the_strings_they_mean(tmp_path, capsys):
+    """`--set cluster.walltime=00:10:00` (TOML reads a local time) and `cluster.memory=8GB`
+    (not TOML) are taken as written, as is an unquoted walltime in the file; the job script
+    retires its workers before the walltime (--lifetime, jobwatch.lifetime_args)."""
+    (tmp_path / "c.toml").write_text(CONFIG + '[cluster]\nkind = "slurm"\nwalltime = 02:30:00\n')
+    assert load_config(tmp_path / "c.toml").cluster.walltime == "02:30:00"
+    sets = ["cluster.walltime=00:10:00", "cluster.memory=8GB"]
+    cfg = load_config(tmp_path / "c.toml", sets)
+    assert (cfg.cluster.walltime, cfg.cluster.memory) == ("00:10:00", "8GB")
+    args = ["jobscript", str(tmp_path / "c.toml")]
+    assert cli.main([*args, *(x for s in sets for x in ("--set", s))]) == 0
+    script = capsys.readouterr().out
+    assert "#SBATCH -t 00:10:00" in script.splitlines(), script
+    assert "--lifetime 480s --lifetime-stagger 12s" in script, script
+
+
+def test_workers_retire_a_margin_before_the_walltime():
+    from sweep.engine.jobwatch import lifetime_args
+
+    assert lifetime_args("00:01:00") == ["--lifetime", "45s", "--lifetime-stagger", "2s"]
+    assert lifetime_args("00:10:00") == ["--lifetime", "480s", "--lifetime-stagger", "12s"]
+    assert lifetime_args("01:00:00") == ["--lifetime", "3000s", "--lifetime-stagger", "60s"]
+    assert lifetime_args("2-00:00:00") == ["--lifetime", "172200s", "--lifetime-stagger", "60s"]
+
+
+class _Job:
+    def __init__(self, job_id: str):
+        self.job_id = job_id
+
+
+class _JobQueue:
+    """What JobWatch uses of a dask-jobqueue cluster: jobs by name, the spec, the workers the
+    scheduler has, the event loop and scale(jobs=...), which submits a job per missing spec
+    entry under a new name (the real one: tests/cluster, on Slurm)."""
+
+    def __init__(self):
+        self.workers, self.worker_spec, self.n = {}, {}, 0
+        self.scheduler_info = {"workers": {}}
+        self.loop = self
+        self.scale(jobs=1)
+
+    def add_callback(self, fn):
+        fn()
+
+    def scale(self, jobs: int):
+        for name in set(self.workers) - set(self.worker_spec):
+            del self.workers[name]  # SpecCluster closes (scancels) the record of a dropped job
+        while len(self.worker_spec) < jobs:
+            self.n += 1
+            self.worker_spec[f"J-{self.n}"] = {}
+            self.workers[f"J-{self.n}"] = _Job(str(self.n))
+
+
+def test_ended_jobs_are_replaced_until_max_resubmits_without_progress(capsys):
+    from sweep.config import ClusterSection
+    from sweep.engine.jobwatch import POLL_S, JobWatch, WorkersLost
+
+    cluster, states = _JobQueue(), {}
+    section = ClusterSection(kind="slurm", max_resubmits=2, idle_timeout=30)
+    w = JobWatch(cluster, section, print, states=lambda kind: states)
+    clock = iter(range(0, 10_000, int(POLL_S) + 1))
+
+    def poll(**jobs: str) -> list[str]:
+        states.clear()
+        states.update({k.lstrip("j"): v for k, v in jobs.items()})
+        w.poll(next(clock))
+        cluster.scale(jobs=len(cluster.worker_spec))  # the loop's _correct_state
+        return capsys.readouterr().out.splitlines()
+
+    assert poll(j1="PENDING") == ["sweep run: job 1 submitted"]
+    assert poll(j1="RUNNING") == ["sweep run: job 1 RUNNING"]
+    assert poll(j1="CANCELLED") == [
+        "sweep run: job 1 ended (CANCELLED)",
+        "sweep run: submitting a replacement for job 1 (1 of at most 2 without progress)",
+    ]
+    assert list(cluster.workers) == ["J-2"]  # a name never used before
+    assert poll(j2="RUNNING")[0] == "sweep run: job 2 submitted"
+    w.progressed()  # a chunk finished: the count starts again
+    assert poll(j2="TIMEOUT")[-1].endswith("(1 of at most 2 without progress)")
+    assert poll()[-1].endswith("(2 of at most 2 without progress)")  # job 3 no longer listed
+    with pytest.raises(WorkersLost, match=r"job 4 ended \(NODE_FAIL\) after 2 replacement"):
+        poll(j4="NODE_FAIL")
+
+
+def test_no_worker_and_no_live_job_for_idle_timeout_ends_the_run():
+    from sweep.config import ClusterSection
+    from sweep.engine.jobwatch import JobWatch, WorkersLost
+
+    cluster = _JobQueue()
+    cluster.workers.clear()  # the submission failed: no job, no worker
+    w = JobWatch(cluster, ClusterSection(kind="slurm", idle_timeout=30), print, lambda k: {})
+    w.poll(100.0)
+    w.poll(129.0)  # 29 s idle
+    with pytest.raises(WorkersLost, match=r"no worker and no pending or running job for 30 s"):
+        w.poll(131.0)

@@ -69,16 +69,6 @@ def work(tmp_path_factory) -> Path:
     return folder
 
 
-def test_a_sweep_on_slurm_jobs_equals_the_local_computation(work):
-    r = sweep("run", "small.toml", "-o", "a.zarr", "-q", cwd=work)
-    assert r.returncode == 0, r.stdout + r.stderr
-    jobs = _job_ids(r.stdout)
-    assert len(jobs) == 1, r.stdout
-    assert f"computing {N_CHUNKS} chunks" in r.stdout, r.stdout
-    assert_store_equals(work / "a.zarr", _reference(work / "small.toml"))
-    assert _state(jobs[0]) in ("CANCELLED", "COMPLETED", "COMPLETING"), "the job outlived the run"
-
-
 def test_the_only_job_cancelled_mid_run_is_replaced_and_the_run_finishes(work, tmp_path):
     """scancel of the run's only job once 6 chunks are saved: the run logs the end, submits a
     replacement, and finishes in the same invocation (exit 0) with the local store."""
@@ -140,8 +130,10 @@ def test_jobs_cancelled_as_they_start_end_the_run_with_exit_1_and_the_resume_com
     assert_store_equals(store, _reference(work / "small.toml"))
 
 
-def test_two_runs_on_one_cluster_both_finish_correctly(work, tmp_path):
-    """Two different stores submitted at once on the same Slurm, one one-core job each."""
+def test_two_runs_on_one_cluster_each_equal_the_local_computation(tmp_path):
+    """Two different stores submitted at once on the same Slurm, one one-core job each: each
+    store equals, variable for variable, a local computation of its config (the cross-check
+    of a Slurm run), and each job ended with its run."""
     (tmp_path / "p.toml").write_text(slurm_config(cores=1, grid={"P0": "[-0.6, 0.3]"}))
     (tmp_path / "q.toml").write_text(slurm_config(cores=1, grid={"E0": "[10.0, 30.0]"}))
     procs = {
@@ -161,6 +153,8 @@ def test_two_runs_on_one_cluster_both_finish_correctly(work, tmp_path):
             proc.log.close()
     jobs = [_job_ids((tmp_path / f"{n}.log").read_text()) for n in procs]
     assert len(jobs[0]) == len(jobs[1]) == 1 and jobs[0] != jobs[1], jobs
+    for job in (jobs[0][0], jobs[1][0]):
+        assert _state(job) in ("CANCELLED", "COMPLETED", "COMPLETING"), "a job outlived its run"
     for name in procs:
         assert_store_equals(tmp_path / f"{name}.zarr", _reference(tmp_path / f"{name}.toml"))
 

@@ -8,7 +8,7 @@ from collections.abc import Iterator
 from typing import Any, TextIO
 
 from ..store import StoreFenced
-from .jobwatch import watch_of
+from .jobwatch import POLL_S, watch_of
 
 
 def log(msg: str, stream: TextIO | None = None) -> None:
@@ -96,7 +96,7 @@ class Tasks:
                     continue
                 job, attempt = self.meta.pop(fut)
                 try:
-                    result = fut.result()
+                    result = self._result(fut)
                 except StoreFenced:
                     raise
                 except Exception as err:
@@ -129,6 +129,20 @@ class Tasks:
         except BaseException:
             self.cancel()
             raise
+
+    def _result(self, fut):
+        """The result of a finished future. Watched, it is fetched in steps of POLL_S with
+        the jobs polled between: a result held only by a worker whose job has just ended is
+        computed again, which needs a job that the watch submits."""
+        if self.watch is None:
+            return fut.result()
+        while True:
+            try:
+                return fut.result(timeout=POLL_S)
+            except TimeoutError:
+                if fut.status in ("error", "cancelled"):
+                    raise  # the task's own TimeoutError
+                self.watch.poll()
 
     def cancel(self) -> None:
         """Cancel every job still running or waiting (an interrupt, an error)."""

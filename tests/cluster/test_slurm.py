@@ -50,6 +50,15 @@ def _state(job: str) -> str:
     return out.stdout.strip()
 
 
+def _wait(proc, timeout: float) -> int:
+    """The run's exit code; a run still going after ``timeout`` fails the test with its log."""
+    try:
+        return proc.wait(timeout=timeout)
+    except subprocess.TimeoutExpired:
+        proc.log.flush()
+        pytest.fail(f"still running after {timeout:g} s:\n{Path(proc.log.name).read_text()}")
+
+
 def _cancel_when_running(log: Path, stop: threading.Event) -> None:
     """scancel every job the run in ``log`` submitted, as soon as it runs."""
     cancelled: set[str] = set()
@@ -79,7 +88,7 @@ def test_the_only_job_cancelled_mid_run_is_replaced_and_the_run_finishes(work, t
         wait_for(lambda: store.exists() and chunks_done(store) >= 6, 180, "6 chunks", proc)
         first = _job_ids(log.read_text())[0]
         subprocess.run(["scancel", first], check=True, timeout=10)
-        assert proc.wait(timeout=240) == 0, log.read_text()
+        assert _wait(proc, 240) == 0, log.read_text()
     finally:
         if proc.poll() is None:
             proc.kill()
@@ -106,7 +115,7 @@ def test_jobs_cancelled_as_they_start_end_the_run_with_exit_1_and_the_resume_com
     proc = start_sweep(*args, cwd=tmp_path, log=log)
     killer.start()
     try:
-        rc = proc.wait(timeout=120)
+        rc = _wait(proc, 120)
     finally:
         stop.set()
         killer.join(timeout=10)
@@ -145,7 +154,7 @@ def test_two_runs_on_one_cluster_each_equal_the_local_computation(tmp_path):
     }  # fmt: skip
     try:
         for name, proc in procs.items():
-            assert proc.wait(timeout=240) == 0, (tmp_path / f"{name}.log").read_text()
+            assert _wait(proc, 240) == 0, (tmp_path / f"{name}.log").read_text()
     finally:
         for proc in procs.values():
             if proc.poll() is None:
@@ -169,7 +178,7 @@ def test_workers_retire_before_their_walltime_and_replacements_finish_the_store(
     assert WALLTIME_TEST  # the name tests/conftest.py orders last
     proc, folder, store = BACKGROUND["proc"], BACKGROUND["folder"], BACKGROUND["store"]
     try:
-        rc = proc.wait(timeout=600)
+        rc = _wait(proc, 600)
     finally:
         if proc.poll() is None:
             proc.kill()

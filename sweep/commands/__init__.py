@@ -100,6 +100,17 @@ def run_provenance(args: argparse.Namespace, command: str) -> tuple[str, str]:
     return resume, command_line(argv, (args.config, args.store))
 
 
+def warn_implausible(cfg) -> None:
+    """One line on stderr per key of cfg outside its typical range
+    (``sweep.config.plausibility_warnings``): the run goes on."""
+    import sys
+
+    from ..config import plausibility_warnings
+
+    for line in plausibility_warnings(cfg):
+        print(f"sweep: warning: {line}", file=sys.stderr)
+
+
 def load_commands() -> Registry[Command]:
     """load_commands() -> COMMANDS, after importing every module of this package."""
     for info in sorted(pkgutil.iter_modules(__path__), key=lambda m: m.name):

@@ -6,7 +6,7 @@ from __future__ import annotations
 import argparse
 from pathlib import Path
 
-from . import Command, add_run_options, register_command, run_provenance
+from . import Command, add_run_options, register_command, run_provenance, warn_implausible
 
 
 def arguments(p: argparse.ArgumentParser) -> None:
@@ -23,6 +23,7 @@ def handle(args: argparse.Namespace) -> int:
     from ..trust.compare import default_store, run_compare, summary
 
     cfg = load_config(args.config, args.overrides)
+    warn_implausible(cfg)
     store = Path(args.store) if args.store else default_store(args.config)
     command, invocation = run_provenance(args, "compare")  # recorded in the store
     report = run_compare(

@@ -4,7 +4,7 @@ from __future__ import annotations
 
 import argparse
 
-from . import Command, register_command
+from . import Command, register_command, warn_implausible
 
 
 def arguments(p: argparse.ArgumentParser) -> None:
@@ -35,6 +35,7 @@ def handle(args: argparse.Namespace) -> int:
 
     data = read_config_data(args.config, args.overrides)
     cfg = config_from_dict(data)
+    warn_implausible(cfg)
     print(effective_toml(cfg, data, source=args.config), end="")
     return 0
 

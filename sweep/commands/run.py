@@ -6,7 +6,14 @@ from __future__ import annotations
 import argparse
 from pathlib import Path
 
-from . import Command, add_allow_mixed, add_run_options, register_command, run_provenance
+from . import (
+    Command,
+    add_allow_mixed,
+    add_run_options,
+    register_command,
+    run_provenance,
+    warn_implausible,
+)
 
 
 def arguments(p: argparse.ArgumentParser) -> None:
@@ -24,6 +31,7 @@ def handle(args: argparse.Namespace) -> int:
     from ..engine.plan import default_store
 
     cfg = load_config(args.config, args.overrides)
+    warn_implausible(cfg)
     store = Path(args.store) if args.store else default_store(args.config)
     command, invocation = run_provenance(args, "run")  # recorded in the store
     report = run_sweep(

@@ -9,7 +9,7 @@ import argparse
 import sys
 from pathlib import Path
 
-from . import Command, register_command
+from . import Command, register_command, warn_implausible
 
 #: the formats of the trajectory dataset
 OUT_SUFFIXES = (".nc", ".zarr")
@@ -131,6 +131,8 @@ def handle(args: argparse.Namespace) -> int:
     from ..views.figpath import check_figure_path
 
     cfg, stem, point = _resolve(args)
+    if not args.from_store:  # a store's config warned when it ran
+        warn_implausible(cfg)
     if cfg.model.kind == MULTIFIDELITY:  # one trajectory: the model the sweep trusts most
         import kernels as K
 

@@ -22,6 +22,7 @@ from .errors import REFERENCE, ConfigError, closest, toml_text, with_reference
 from .fields import RANGE_KEYS, StrictSection, field_rule, is_range_table, key
 from .grid import GridSection, RangeSpec, check_grid_entry, grid_values
 from .loading import apply_overrides, load_config, parse_override, read_config_data
+from .plausible import NEGATIVE_SHARE, TYPICAL, Typical, plausibility_warnings, typical_keys
 from .reference import effective_toml, reference_markdown
 from .schema import NON_RESULT_KEYS, Config, config_from_dict, result_settings
 from .sections import (
@@ -68,11 +69,13 @@ __all__ = [
     "MAX_WORKERS",
     "MULTIFIDELITY",
     "MULTIFIDELITY_KINDS",
+    "NEGATIVE_SHARE",
     "NON_RESULT_KEYS",
     "RANGE_KEYS",
     "REALISM_DIMS",
     "REFERENCE",
     "SCHEDULER_ADDRESS",
+    "TYPICAL",
     "VELOCITY_FILTER",
     "ClusterSection",
     "Config",
@@ -90,6 +93,7 @@ __all__ = [
     "Spread",
     "StrictSection",
     "SuccessSection",
+    "Typical",
     "UncertaintySection",
     "apply_overrides",
     "check_grid_entry",
@@ -109,6 +113,7 @@ __all__ = [
     "load_config",
     "model_kinds",
     "parse_override",
+    "plausibility_warnings",
     "read_config_data",
     "realism_of",
     "reference_markdown",
@@ -118,6 +123,7 @@ __all__ = [
     "spread_dims",
     "study_dims",
     "toml_text",
+    "typical_keys",
     "units_tex",
     "units_text",
     "with_reference",

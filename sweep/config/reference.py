@@ -17,6 +17,7 @@ from __future__ import annotations
 import json
 import types
 import typing
+from statistics import NormalDist
 from typing import Any
 
 from pydantic import BaseModel
@@ -27,6 +28,7 @@ import kernels as K
 from .dims import INITIAL_DIMS, dim_attrs, extra_dims
 from .fields import field_choices, field_rule, is_range_table
 from .grid import RangeSpec
+from .plausible import NEGATIVE_SHARE, RADIAN_DEGREES, typical_keys
 from .schema import Config
 from .studies import RealismSection, Spread
 from .units import units_text
@@ -220,7 +222,28 @@ def reference_markdown() -> str:
             lines += [*_section_table(ann, unset=unset), ""]
             if any(_holds_spread(f.annotation) for f in ann.model_fields.values()):
                 lines += [_SPREAD_INTRO, *_section_table(Spread), ""]
+    lines += _typical_section()
     return "\n".join(lines).rstrip() + "\n"
+
+
+def _typical_section() -> list[str]:
+    """The typical range of every key that has one (``sweep.config.plausible``)."""
+    out = [
+        "## Typical ranges\n",
+        "A value inside the allowed range but outside the typical one runs, with one warning "
+        "line on stderr naming the key, the value and the likely unit mistake; the store "
+        "records the warning in its `history`. Refused (exit 2) as meaningless: an update "
+        "period at or above `integrator.t_end`, an encoder step above one radian "
+        f"({RADIAN_DEGREES:.4g} degree), a normal spread under which the parameter is at or "
+        f"below zero with a probability above {100 * NEGATIVE_SHARE:g} % (rel above "
+        f"{1 / -NormalDist().inv_cdf(NEGATIVE_SHARE):.3g}).\n",
+        _row("key", "units", "typical", "outside it, likely"),
+        _row(*["---"] * 4),
+    ]
+    for dotted, t in typical_keys():
+        hint = t.above if t.above == t.below or not t.below else f"{t.below} / {t.above}"
+        out.append(_row(_code(dotted), units_text(t.units), t.rule, hint))
+    return [*out, ""]
 
 
 #: what a key left out of a sub-table means, and the "default" cell of such a key
@@ -354,6 +377,12 @@ def _flat(data: dict, prefix: str = "") -> dict[str, Any]:
     return out
 
 
+def _was_given(full: str, flat_given: dict[str, Any]) -> bool:
+    """A key of the effective config was given: itself, or a key inside it (an inline table
+    such as a spread, ``ke = {dist = "normal", rel = 0.15}``, is given by its members)."""
+    return full in flat_given or any(k.startswith(f"{full}.") for k in flat_given)
+
+
 def key_units() -> dict[str, str]:
     """key_units() -> {"section.key": units} of every key that has units (schema fields,
     [control] gains, [grid] dimensions)."""
@@ -403,7 +432,7 @@ def effective_toml(cfg: Config, given: dict | None = None, source: str = "") -> 
         notes = []
         if full in units:
             notes.append(units_text(units[full]))
-        if flat_given is not None and full not in flat_given:
+        if flat_given is not None and not _was_given(full, flat_given):
             notes.append("default")
         out.append(f"{line:<32}  # {', '.join(notes)}" if notes else line)
     return "\n".join(out).rstrip() + "\n"

@@ -25,6 +25,7 @@ from .errors import (
 )
 from .fields import StrictSection, field_rule, field_violation, key
 from .grid import EXPECTED_TYPES, RANGE_ERRORS, GridSection, grid_length, grid_values
+from .plausible import check_meaningful
 from .sections import (
     MULTIFIDELITY,
     ControlSection,
@@ -165,8 +166,12 @@ class Config(StrictSection):
                         f"grid.{name} = {bad[0]:g} is out of range; allowed: "
                         f"{field_rule(field, name)}"
                     )
-            if len(np.unique(vals)) != len(vals):
-                raise ValueError(f"grid.{name} has repeated values; each value must be unique")
+            uniq, counts = np.unique(vals, return_counts=True)
+            if uniq.size != vals.size:
+                twice = ", ".join(f"{v:g}" for v in uniq[counts > 1])
+                raise ValueError(
+                    f"grid.{name} has repeated values ({twice}); each value must be unique"
+                )
             if name in gains and name not in law.gain_names and len(vals) > 1:
                 raise ValueError(
                     f"grid.{name} sweeps {len(vals)} values but control.law = {law.name!r} "
@@ -183,6 +188,7 @@ class Config(StrictSection):
     @model_validator(mode="after")
     def _robustness(self):
         check_studies(self)
+        check_meaningful(self)  # after the studies' own checks: their values are in range
         return self
 
     # -- derived views ---------------------------------------------------------------------

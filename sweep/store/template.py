@@ -16,7 +16,7 @@ import numpy as np
 
 import kernels as K
 
-from ..config import Config, ConfigError, describe_studies, dim_attrs
+from ..config import Config, ConfigError, describe_studies, dim_attrs, plausibility_warnings
 from .digests import INTEGRITY, INTEGRITY_ATTR, MANIFEST_NAME
 from .fencing import EPOCH_NAME, STAGING_NAME, fsync_dir, fsync_file, fsync_tree, write_epoch_file
 from .files import quiet_zarr
@@ -73,6 +73,10 @@ def global_attrs(
     form = K.MODELS[cfg.model.form].label
     version = software_version()
     prov = attributes(invocation or f"{program} {name}".strip())
+    # a value outside its typical range ran with a warning: the store keeps it in its history
+    stamp = prov["history"].split(" ", 1)[0]
+    for line in plausibility_warnings(cfg):
+        prov["history"] += f"\n{stamp} warning: {line}"
     # the realism stages and the draws' settings, where a config has them
     robustness: dict[str, Any] = dict(describe_studies(cfg))
     return {

@@ -248,4 +248,4 @@ def evaluate_points(
     if cfg.uncertainty is None:
         return {k: v[:n] for k, v in out.items()}
     per_sample = {k: v.reshape(size, S)[:n] for k, v in out.items()}
-    return {**per_sample, **aggregate(per_sample)}
+    return {**per_sample, **aggregate(per_sample, cfg.integrator.t_end, cfg.model_dt)}

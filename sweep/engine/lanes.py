@@ -31,6 +31,7 @@ import kernels as K
 
 from ..config import VELOCITY_FILTER, Spread, realism_of, seed_of, study_dims
 from ..store import StoreVar
+from .reasons import NEEDED, REASON_VARS, reason_shares
 
 # -- draws ------------------------------------------------------------------------------------
 
@@ -229,11 +230,16 @@ AGGREGATES: tuple[StoreVar, ...] = (
         "mean coil Joule heat over the sampled rigs",
         {"cell_methods": "sample: mean"},
     ),
+    *REASON_VARS,  # why the rigs that failed did: `sweep status`'s reasons
 )  # fmt: skip
 
 
-def aggregate(metrics: dict[str, np.ndarray]) -> dict[str, np.ndarray]:
-    """aggregate(metrics) -> AGGREGATES of per-sample metrics of shape (n, samples)."""
+def aggregate(
+    metrics: dict[str, np.ndarray], t_end: float | None = None, dt: float | None = None
+) -> dict[str, np.ndarray]:
+    """aggregate(metrics, t_end=None, dt=None) -> AGGREGATES of per-sample metrics of shape
+    (n, samples); the reason shares (``sweep.engine.reasons``) need ``t_end`` and the model's
+    step ``dt`` (s) and the metrics held, status and t_stop, and are left out without them."""
     success = np.asarray(metrics["success"]) == 1
     S = success.shape[-1]
     k = success.sum(axis=-1)
@@ -249,4 +255,9 @@ def aggregate(metrics: dict[str, np.ndarray]) -> dict[str, np.ndarray]:
         "t_reach_mean": t_mean,
         "t_reach_std": t_std,
         "coil_energy_mean": e_mean,
+        **(
+            reason_shares(metrics, t_end, dt)
+            if t_end is not None and dt is not None and all(k in metrics for k in NEEDED)
+            else {}
+        ),
     }

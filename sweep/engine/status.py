@@ -24,7 +24,9 @@ from ..store import (
     verified_variables,
 )
 from .environment import status_lines as environment_lines
+from .lanes import wilson
 from .products import SWEEP, Product, product_for
+from .reasons import reason_lines
 
 #: sections of `sweep status` that tools of the layers above add to a store (certify's and
 #: refine's annotations): name -> ``lines(group, grid) -> list of str``, printed last
@@ -121,9 +123,17 @@ def status_text(store: str | Path) -> str:
     if product.status is not None:
         lines.extend(product.status(g, grid, done))
     if n_done:
-        lines.append("")
         gains = gain_dims(a, grid)
-        lines.extend(gain_table(grid, done, success, verdict, gains, coords_attrs(g, grid)))
+
+        def read(name: str):
+            return read_chunks(g[name], grid, g[name].fill_value)[0] if name in have else None
+
+        lines.extend(reason_lines(grid, done, a, gains, read))
+        lines.append("")
+        samples = int(a.get("samples", 1)) if verdict == "success_prob" else None
+        lines.extend(
+            gain_table(grid, done, success, verdict, gains, coords_attrs(g, grid), samples)
+        )
         lines.append("")
         lines.extend(_metric_table(g, grid, names, done))
     else:
@@ -222,10 +232,13 @@ def gain_table(
     name: str,
     gains: tuple[str, ...],
     attrs: Mapping[str, Mapping[str, Any]] | None = None,
+    samples: int | None = None,
 ) -> list[str]:
     """Success (%) of done points by the gains: rows the first of ``gains``, columns the
     second (``success``: the 0/1 labels, or the success probabilities of an uncertain sweep,
-    averaged); nothing for a law without gains."""
+    averaged); nothing for a law without gains. ``samples`` (an uncertain sweep's rigs per
+    point): each cell also gives the pooled 95 % Wilson interval of its n points x samples
+    rigs."""
     if not gains:
         return []
     attrs = attrs or {}
@@ -238,17 +251,28 @@ def gain_table(
     cols = grid.coords[gains[1]] if len(gains) > 1 else np.array([np.nan])
     units = attrs.get(gains[0], {}).get("units")
     row_name = f"{gains[0]} ({units})" if units and units != "1" else gains[0]
-    width = 9
+    width = 9 if samples is None else 22
     if len(gains) > 1:
         head = f"{row_name} \\ {gains[1]}".ljust(14) + "".join(f"{e:>{width}.4g}" for e in cols)
     else:
         head = row_name.ljust(14) + f"{'':>{width}}"
     what = "mean %" if name != "success" else "%"
-    out = [f"{name} by ({', '.join(gains)}), {what} of done points:", head]
+    interval = ""
+    if samples is not None:
+        interval = f" [95 % Wilson interval, pooled over the cell's points x {samples} rigs]"
+    out = [f"{name} by ({', '.join(gains)}), {what} of done points{interval}:", head]
+
+    def cell(r: int, c: int) -> str:
+        if not n[r, c]:
+            return f"{'-':>{width}}"
+        p = s[r, c] / n[r, c]
+        if samples is None:
+            return f"{100 * p:>{width}.1f}"
+        rigs = int(n[r, c]) * samples
+        lo, hi = wilson(round(p * rigs), rigs)
+        return f"{f'{100 * p:.1f} [{100 * lo:.1f}, {100 * hi:.1f}]':>{width}}"
+
     for r, g0 in enumerate(rows):
-        cells = [
-            f"{100 * s[r, c] / n[r, c]:>{width}.1f}" if n[r, c] else f"{'-':>{width}}"
-            for c in range(len(cols))
-        ]
+        cells = [cell(r, c) for c in range(len(cols))]
         out.append(f"{g0:<14.4g}" + "".join(cells))
     return out

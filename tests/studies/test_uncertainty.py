@@ -426,6 +426,29 @@ def test_status_and_plot_show_the_success_probability(reference, work):
     assert (work / "reference.success_prob.E0-P0.png").exists(), r.stdout
 
 
+def test_the_store_records_why_its_rigs_failed_and_status_gives_cell_intervals(reference):
+    """The reason shares (fail_*) are those of the kept per-sample metrics, one reason per
+    failed rig; the gain table gives each cell's pooled Wilson interval (issue 26)."""
+    from sweep.engine.reasons import REASONS, classify
+
+    ds = xr.open_zarr(reference)
+    per_sample = {v: ds[v].fillna(255).values for v in ("success", "held", "status")}
+    per_sample["t_stop"] = ds.t_stop.values
+    want = classify(per_sample, ds.attrs["t_end"], ds.attrs["dt"])
+    total = sum(ds[f"fail_{r}"].values for r in REASONS)
+    np.testing.assert_allclose(total, 1.0 - ds.success_prob.values, atol=1e-12)
+    for r in REASONS:
+        np.testing.assert_array_equal(ds[f"fail_{r}"].values, want[r].mean(-1), err_msg=r)
+    text = status_text(reference)
+    assert "failed, why      never reached" in text and "(of sampled rigs)" in text
+    head = "success_prob by (i0, eta), mean % of done points [95 % Wilson interval, pooled"
+    assert head in text
+    row = text.split(head)[1].splitlines()[2]
+    p = 100 * float(ds.success_prob.mean())
+    lo, hi = wilson(round(p / 100 * N_POINTS * 6), N_POINTS * 6)
+    assert row.split()[1:] == [f"{p:.1f}", f"[{100 * lo:.1f},", f"{100 * hi:.1f}]"], row
+
+
 def test_other_chunks_and_one_worker_give_identical_stores_and_another_seed_differs(
     work, reference
 ):

@@ -77,6 +77,9 @@ def handle(args: argparse.Namespace) -> int:
         args.var = "success_prob" if "success_prob" in ds.data_vars else "success"
     store = Path(args.store)
     stem = store.name.removesuffix(".zarr")
+    auto = None  # a robustness figure's default: one panel per value of its swept gain
+    if not args.cost and not args.facet:
+        auto = args.facet = robust_facet(ds, args)
     if args.cost:
         for flag in ("x", "y", "facet"):
             if getattr(args, flag):
@@ -84,9 +87,7 @@ def handle(args: argparse.Namespace) -> int:
                     f"--{flag} {getattr(args, flag)!r}: --cost draws no map; drop one"
                 )
         out = check_figure_path(args.out or store.with_name(f"{stem}.cost.png"), "-o")
-        fig = cost_figure(ds, cost_table(ds, args.sel))
-        if args.title:
-            fig.suptitle(args.title)
+        fig = cost_figure(ds, cost_table(ds, args.sel), heading=args.title)
         kind, notes = "cost", []
     elif args.facet:
         maps = facet_maps(ds, args.facet, x=args.x, y=args.y, sel=args.sel, var=args.var)
@@ -97,6 +98,12 @@ def handle(args: argparse.Namespace) -> int:
         )
         fig = maps_figure(ds, maps, title=args.title)
         kind, notes = f"{len(maps)} panels", map_notes(ds, m)
+        if auto:
+            notes.insert(
+                0,
+                f"note: one panel per {auto} value: a robustness figure does not average "
+                f"over controllers (pick one with --sel {auto}=VALUE)",
+            )
     else:
         m = basin_map(ds, x=args.x, y=args.y, sel=args.sel, var=args.var)
         axes = m.x if m.y is None else f"{m.x}-{m.y}"
@@ -109,11 +116,61 @@ def handle(args: argparse.Namespace) -> int:
         else:
             fig = maps_figure(ds, [m], title=args.title)
             kind, notes = "map", map_notes(ds, m)
-    for line in notes:
+    for line in [*partial_notes(ds, args.store), *notes]:
         print(f"sweep plot: {line}", file=sys.stderr)
     atomic_write(out, lambda tmp: fig.savefig(tmp, dpi=args.dpi))
     print(f"wrote {out} ({kind})")
     return 0
+
+
+#: most panels a robustness figure gets by default (one per value of its swept gain)
+MAX_AUTO_PANELS = 6
+
+
+def robust_facet(ds, args) -> str | None:
+    """The gain to facet a robustness figure by, when its default map would average over
+    a gain the store sweeps (one panel per value: it never mixes controllers); None when
+    it averages over none, or for a nominal store. ConfigError naming the --sel to add when
+    more than one gain, or one of more than MAX_AUTO_PANELS values, would be averaged."""
+    from ..config import ConfigError
+    from ..views.maps import basin_map, mixed_gains
+
+    if "success_prob" not in ds.data_vars:
+        return None
+    m = basin_map(ds, x=args.x, y=args.y, sel=args.sel, var=args.var)
+    mixed = mixed_gains(ds, m)
+    if not mixed:
+        return None
+    if len(mixed) == 1 and ds.sizes[mixed[0]] <= MAX_AUTO_PANELS:
+        return mixed[0]
+    units = {d: ds[d].attrs.get("units", "") for d in mixed}
+    add = " ".join(f"--sel {d}={float(ds[d].values[-1]):g}" for d in mixed)
+    sizes = ", ".join(f"{d} ({ds.sizes[d]} values{', ' + units[d] if units[d] else ''})"
+                      for d in mixed)  # fmt: skip
+    raise ConfigError(
+        f"--var {m.var}: the map would average over the control gains {sizes}, mixing "
+        f"different controllers in one robustness figure; pick one setting, e.g. {add}, or "
+        f"--facet {mixed[0]} with --sel for the others"
+    )
+
+
+def partial_notes(ds, store: str) -> list[str]:
+    """A line when the store is partial: the figure shows its done points only (not a
+    "warning:", the word for what a map averages over)."""
+    import numpy as np
+
+    from ..engine.status import resume_command
+
+    if "done" not in ds.variables:
+        return []
+    done = np.asarray(ds["done"].values) == 1
+    if done.all():
+        return []
+    return [
+        f"partial store: {int(done.sum()):,} of {done.size:,} points done "
+        f"({100 * done.mean():.1f} %); the figure shows the done points only; complete it "
+        f"with {resume_command(dict(ds.attrs), store)}"
+    ]
 
 
 register_command(Command("plot", "basin maps and control cost from a store", arguments, handle))

@@ -15,6 +15,8 @@ from ..config.errors import ConfigError
 from ..store.dataset import parse_sel
 from .labels import value_text, with_units
 from .maps import free_gains
+from .placement import place_labels
+from .study import study_lines
 
 
 def gain_dims(ds: xr.Dataset) -> list[str]:
@@ -101,8 +103,9 @@ def pareto_front(success: np.ndarray, energy: np.ndarray) -> np.ndarray:
     return np.asarray(sorted(idx, key=lambda i: e[i]), dtype=int)
 
 
-def cost_figure(ds: xr.Dataset, table: xr.Dataset) -> Figure:
-    """cost_figure(ds, table) -> Figure: success rate against the mean coil Joule energy of
+def cost_figure(ds: xr.Dataset, table: xr.Dataset, heading: str | None = None) -> Figure:
+    """cost_figure(ds, table, heading=None) -> Figure (``heading``: a line above it):
+    success rate against the mean coil Joule energy of
     the successful points, one labelled marker per gain setting of ``cost_table`` (coloured by
     i0), the Pareto front (cheapest localization) joined, the free system (i0 = 0, no current)
     as a reference line; settings without a successful point are listed under the axes."""
@@ -137,13 +140,6 @@ def cost_figure(ds: xr.Dataset, table: xr.Dataset) -> Figure:
     for k in np.flatnonzero(drawn):
         colour = colours[levels.index(points[k].get(key, 0.0)) % len(colours)]
         ax.plot(e[k], s[k], "o", color=colour, ms=7, zorder=3)
-        ax.annotate(
-            _gain_label(ds, points[k]),
-            (e[k], s[k]),
-            textcoords="offset points",
-            xytext=(7, 5 if k % 2 else -12),
-            fontsize="x-small",
-        )
     front = pareto_front(np.where(drawn, s, np.nan), np.where(drawn, e, np.nan))
     if front.size > 1:
         ax.plot(e[front], s[front], "-", color="0.3", lw=1, zorder=2)
@@ -189,5 +185,17 @@ def cost_figure(ds: xr.Dataset, table: xr.Dataset) -> Figure:
     law, model = ds.attrs.get("control_law"), ds.attrs.get("model")
     if law or model:
         title += f"\n{model} model, law {law}"
+    for line in study_lines(ds.attrs):
+        title += f"\n{line}"
     ax.set_title(title, fontsize="medium")
+    if heading:
+        fig.suptitle(heading)
+    # last: the labels are placed once the layout has settled, clear of each other
+    shown = np.flatnonzero(drawn)
+    place_labels(
+        ax,
+        [(e[k], s[k]) for k in shown],
+        [_gain_label(ds, points[k]) for k in shown],
+        fontsize="x-small",
+    )
     return fig

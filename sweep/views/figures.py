@@ -189,7 +189,9 @@ def portraits_figure(portraits: Sequence[Portrait], *, title: str = "", cols: in
 
 # -- equilibrium classification (Fig. 4) -------------------------------------------------------
 
-_REGION_COLOURS = ("#1f3d7a", "#9ecae1", "#ffffff")  # minimum, saddle, maximum (as Fig. 4)
+#: minimum, saddle, maximum: Fig. 4's blues, and a warm colour for the maximum (white reads
+#: as missing data)
+_REGION_COLOURS = ("#1f3d7a", "#9ecae1", "#f4a582")
 
 
 def stability_figure(
@@ -202,7 +204,7 @@ def stability_figure(
 ) -> Figure:
     """stability_figure(params, *, i_max=None, n=401, insets=True, magnets="") -> Figure: the
     type of the equilibrium phi1 = phi2 = 0 over the (i1, i2) plane from the eigenfrequencies
-    (5) (minimum dark blue, saddle light blue, maximum white, as the paper's Fig. 4), the
+    (5) (minimum dark blue, saddle light blue as the paper's Fig. 4, maximum salmon), the
     curves where a frequency (5) vanishes, the critical currents, and level lines of the
     potential (4) at an ``insets`` x ``insets`` lattice of currents.
 

@@ -39,6 +39,22 @@ def magnetic_torques(ds: xr.Dataset) -> tuple[np.ndarray, np.ndarray]:
     return torque(ds["phi1"].values, ds["i1"].values), torque(ds["phi2"].values, ds["i2"].values)
 
 
+def until_stop(ds: xr.Dataset) -> xr.Dataset:
+    """The trajectory up to its t_stop: every time series NaN after it (a sweep decides the
+    verdict there and integrates no further; what follows, a state past the model's validity
+    included, is no part of the result)."""
+    t_stop = float(ds["t_stop"]) if "t_stop" in ds else math.nan
+    t = ds["t"]
+    if not math.isfinite(t_stop) or t_stop >= float(t[-1]):
+        return ds
+    tol = 1e-9 * max(1.0, t_stop)
+    out = ds.copy()
+    for k, v in ds.data_vars.items():
+        if "t" in v.dims:
+            out[k] = v.where(t <= t_stop + tol)
+    return out
+
+
 def _mark_times(axs, ds: xr.Dataset, t: np.ndarray) -> None:
     t_reach = float(ds["t_reach"]) if "t_reach" in ds else math.nan
     t_stop = float(ds["t_stop"]) if "t_stop" in ds else math.nan
@@ -101,6 +117,8 @@ def time_history_figure(ds: xr.Dataset, compare: xr.Dataset | None = None) -> Fi
         and the s_reach level of the target on P.
     """
     t = ds["t"].values
+    ds = until_stop(ds)
+    compare = until_stop(compare) if compare is not None else None
     own = _model_name(str(ds.attrs.get("model")))
     other = _model_name(str(compare.attrs.get("model"))) if compare is not None else ""
     fig = Figure(figsize=(12.5, 12.0), layout="constrained")
@@ -144,7 +162,7 @@ def time_history_figure(ds: xr.Dataset, compare: xr.Dataset | None = None) -> Fi
     plane.grid(alpha=0.3)
 
     ax_E.plot(t, ds["E"].values, color="k", label=own)
-    overlay(ax_E, "E", other, color="tab:red")
+    overlay(ax_E, "E", other, color="tab:purple")  # red dashed is the t_reach marker
     ax_E.set_ylabel(with_units("(d) E", "rad2 s-2"))
     ax_E.set_ylim(bottom=0)
     _legend(ax_E)

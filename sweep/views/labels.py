@@ -36,10 +36,17 @@ def pi_text(f: Fraction, tex: bool = True) -> str:
     return f"${sign}{body}$" if tex else f"{sign}{body}"
 
 
+#: values closer to zero than this print as 0 (no quantity of the model is that small)
+SNAP = 1e-12
+
+
 def number_text(value: float, digits: int = 4) -> str:
-    """number_text(0.350000001) -> "0.35": ``digits`` significant digits, no trailing zeros."""
+    """number_text(0.350000001) -> "0.35": ``digits`` significant digits, no trailing zeros;
+    a value within SNAP of zero (float noise such as -1.11e-16) is "0"."""
     if not math.isfinite(value):
         return str(value)
+    if abs(value) < SNAP:
+        return "0"
     return f"{value:.{digits}g}"
 
 
@@ -81,23 +88,39 @@ def with_units(text: str, units: str | None) -> str:
     return f"{text} [{u}]" if u else text
 
 
+#: the shortest last line a wrapped label may have (no "(13)" or "[A]" alone on a line)
+MIN_LAST_LINE = 12
+
+
+def wrap_label(text: str, width: int) -> list[str]:
+    """wrap_label(text, width) -> lines of at most ``width`` characters (a longer word
+    stays whole), the last at least MIN_LAST_LINE long where a narrower wrap with as many
+    lines gives that: the words are spread over the lines instead of leaving a fragment."""
+    import textwrap
+
+    lines = textwrap.wrap(text, width) or [text]
+    if len(lines) < 2 or len(lines[-1]) >= MIN_LAST_LINE:
+        return lines
+    for w in range(width - 1, max(MIN_LAST_LINE, width // 2) - 1, -1):
+        again = textwrap.wrap(text, w)
+        if len(again) == len(lines) and len(again[-1]) >= MIN_LAST_LINE:
+            return again
+    return lines
+
+
 def axis_label(ds: Any, dim: str, width: int = 60) -> str:
     """axis_label(ds, dim, width=60) -> "E0: initial excitation ... [rad$^2$ s$^{-2}$]": a
     coordinate's (or variable's) name, long_name and typeset units, wrapped at ``width``
     characters (the units kept whole)."""
-    import textwrap
-
     attrs = ds[dim].attrs
     long_name = str(attrs.get("long_name", dim))
     label = f"{dim}: {long_name}" if long_name != dim else dim
     units = units_tex(str(attrs.get("units", "")))
-    lines = textwrap.wrap(label, width)
-    if units:
-        if len(lines[-1]) + len(units_text(str(attrs.get("units", "")))) + 3 > width:
-            lines.append(f"[{units}]")
-        else:
-            lines[-1] += f" [{units}]"
-    return "\n".join(lines)
+    plain = units_text(str(attrs.get("units", "")))
+    # wrapped with the units as one word (plain text for its length), then typeset
+    marker = "\x00" * (len(plain) + 2)
+    lines = wrap_label(f"{label} {marker}" if units else label, width)
+    return "\n".join(lines).replace(marker, f"[{units}]")
 
 
 def is_angle(units: str) -> bool:

@@ -29,6 +29,7 @@ import xarray as xr
 from ..config.errors import ConfigError
 from ..store.dataset import dims_text, parse_sel
 from .labels import is_angle, number_text, value_text
+from .study import study_lines
 
 #: variables shaded only where the point succeeded (their value describes the localization)
 SUCCESS_SHADED = ("t_reach", "E_reach")
@@ -386,8 +387,9 @@ def selection_text(ds: xr.Dataset, m: BasinMap, dims: Sequence[str] | None = Non
     values (selected, or the store's only value; of ``dims``, default all) with their units,
     and the value asked for where the nearest one was taken."""
     parts = []
+    unused = unused_gains(ds)
     for d, v in (m.fixed or m.selected).items():
-        if dims is not None and d not in dims:
+        if (dims is not None and d not in dims) or (d in unused and d not in m.selected):
             continue
         text = f"{d} = {value_text(v, ds[d].attrs.get('units'))}"
         asked = (m.asked or {}).get(d)
@@ -431,10 +433,29 @@ def map_title(ds: xr.Dataset, m: BasinMap, maps: Sequence[BasinMap] = ()) -> str
         lines.append(f"at {sel}")
     if run_text(ds):
         lines.append(run_text(ds))
+    lines += study_lines(ds.attrs)  # the spreads, rigs and realism of a robustness study
     missing = max(k.n_missing for k in maps)
     if missing:
         lines.append(f"({missing} points not done yet)")
     return "\n".join(lines)
+
+
+def mixed_gains(ds: xr.Dataset, m: BasinMap) -> list[str]:
+    """The gains of the store's law that ``m`` averages over with more than one value (a
+    map that mixes different controllers)."""
+    used = registered_gains() - unused_gains(ds)
+    return [d for d in m.reduced if d in used and ds.sizes.get(d, 1) > 1]
+
+
+def unused_gains(ds: xr.Dataset) -> set[str]:
+    """The store's dimensions that are gains its law does not read (another law's gain,
+    given one value): a title does not name them."""
+    import kernels as K
+
+    law = K.LAWS.get(str(ds.attrs.get("control_law")))
+    if law is None:
+        return set()
+    return {d for d in ds.dims if d in K.gain_specs() and d not in law.gain_names}
 
 
 def registered_gains() -> set[str]:

@@ -9,7 +9,6 @@ Figures are ``matplotlib.figure.Figure`` objects (no pyplot state), safe in any 
 from __future__ import annotations
 
 import math
-import textwrap
 from dataclasses import replace
 
 import numpy as np
@@ -18,21 +17,25 @@ from matplotlib.colors import ListedColormap
 from matplotlib.figure import Figure
 from matplotlib.patches import Patch
 
-from .labels import axis_label, pi_axis, with_units
+from .labels import axis_label, pi_axis, with_units, wrap_label
 from .maps import BasinMap, is_angle_dim, is_boolean, is_code, is_fraction, map_title
 
 
-def _colour_label(m: BasinMap) -> str:
+def _colour_label(m: BasinMap, short: bool = False) -> str:
+    """The colour bar's label: the variable, its long_name, its reduction and units,
+    wrapped at 50 characters (``wrap_label``); ``short`` (a profile's y axis, one line):
+    the variable and its reduction only (the long_name is the title's)."""
     units = m.data.attrs.get("units", "")
     long_name = m.data.attrs.get("long_name", m.var)
-    what = f"{m.var}: {long_name}"
+    what = m.var if short else f"{m.var}: {long_name}"
     if m.reduced and is_boolean(m.data.attrs):
         what = f"fraction of done points with {what}"
+        what = f"{m.var}: fraction of done points" if short else what
     elif m.reduced and is_fraction(m.data.attrs):
-        what = f"mean over done points of {what}"
+        what = f"{m.var}: mean over done points" if short else f"mean over done points of {what}"
     elif m.only_success:
         what = f"{what}, mean of successful points"
-    return "\n".join(textwrap.wrap(with_units(what, units), 50))
+    return "\n".join(wrap_label(with_units(what, units), 50))
 
 
 def _norm_kw(maps: list[BasinMap]) -> dict:
@@ -104,20 +107,20 @@ def _draw_map(ds, ax, m: BasinMap, kw: dict, *, empty: str):
     the legend handles of the masked cells."""
     xv = np.asarray(m.data[m.x].values)
     handles: list = []
-    if m.y is None:
+    if m.y is None:  # a profile: one legend entry per series, its band drawn in its colour
         binary = _binary(m)
+        (line,) = ax.plot(xv, m.data.values, "o" if binary else "o-")
+        handle: object = line
         if m.band is not None:
             lo, hi = (np.asarray(b.values, np.float64) for b in m.band)
-            what = "95 % Wilson interval" + (" of the pooled samples" if m.reduced else "")
-            ax.fill_between(xv, lo, hi, alpha=0.25, lw=0, label=f"{m.label} {what}".strip())
-        ax.plot(xv, m.data.values, "o" if binary else "o-", label=m.label or m.var)
-        if m.band is not None:
-            ax.legend(loc="best", fontsize="small", frameon=False)
+            band = ax.fill_between(xv, lo, hi, alpha=0.25, lw=0, color=line.get_color())
+            handle = (band, line)
+        handles.append((handle, m.label or m.var))
         if "vmin" in kw:
             lo, hi = (0.0, 1.0) if binary else (kw["vmin"], kw["vmax"])
             pad = 0.05 * (hi - lo)
             ax.set_ylim(lo - pad, hi + pad)
-        ax.set_ylabel(_colour_label(m))
+        ax.set_ylabel(_colour_label(m, short=True))
         if binary:
             ax.set_yticks([0, 1], labels=["no", "yes"])
         _format_axis(ds, ax, m.x, "x", xv)
@@ -180,11 +183,22 @@ def maps_figure(
         kw = {"vmin": -0.5, "vmax": 1.5, "cmap": ListedColormap([_NO, _YES])}
     empty = "no successful point" if m0.only_success else "no value (NaN)"
     meshes, handles = [], {}
-    if one_d and len(maps) > 1:  # profiles overlaid in one panel
+    if one_d:  # profiles overlaid in one panel: one legend entry per series
         ax = axs[0]
-        for m in maps:
-            _draw_map(ds, ax, m, kw, empty=empty)
-        ax.legend(fontsize="small", frameon=False)
+        series = [h for m in maps for h in _draw_map(ds, ax, m, kw, empty=empty)[1]]
+        band = any(m.band is not None for m in maps)
+        if len(maps) > 1 or band:
+            pooled = " of the pooled samples" if m0.reduced else ""
+            ax.legend(
+                [h for h, _ in series],
+                [label for _, label in series],
+                title=f"shaded: 95 % Wilson interval{pooled}" if band else None,
+                title_fontsize="small",
+                fontsize="small",
+                frameon=False,
+            )
+        if m0.label and len(maps) == 1:
+            ax.set_title(m0.label, fontsize="medium")
     else:
         for ax, m in zip(axs, maps, strict=False):
             mesh, h = _draw_map(ds, ax, m, kw, empty=empty)

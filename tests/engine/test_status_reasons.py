@@ -12,7 +12,6 @@ import xarray as xr
 
 import kernels as K
 from sweep.config import config_from_dict, dim_attrs
-from sweep.engine.reasons import REASONS, classify
 from sweep.engine.status import status_text
 
 COORDS = {
@@ -91,6 +90,8 @@ def stores(tmp_path_factory):
 
 
 def test_classify_gives_each_failure_exactly_one_reason():
+    from sweep.engine.reasons import REASONS, classify
+
     cases = list(CASES.values())
     names = ("success", "held", "status", "t_stop")
     values = {n: np.array([c[i] for c in cases]) for i, n in enumerate(names)}

@@ -13,7 +13,7 @@ import numpy as np
 if TYPE_CHECKING:
     import xarray as xr
 
-from ..config import ConfigError
+from ..config import ConfigError, closest
 from .inspect import check_config
 
 
@@ -64,8 +64,10 @@ def parse_sel(items: list[str], ds: xr.Dataset) -> dict[str, float]:
         if not eq or not dim:
             raise ConfigError(f"--sel {item!r}: expected DIM=VALUE, e.g. --sel i0=0.35")
         if dim not in ds.dims:
+            guess = closest(dim, list(ds.dims))
+            hint = f"did you mean {guess!r}? " if guess else ""
             raise ConfigError(
-                f"--sel {item!r}: unknown dimension {dim!r}; allowed: {dims_text(ds)}"
+                f"--sel {item!r}: unknown dimension {dim!r}; {hint}allowed: {dims_text(ds)}"
             )
         try:
             value = float(raw)

@@ -44,13 +44,17 @@ def test_the_readme_snippets_run_as_written_and_draw_the_map(tmp_path):
 
     env = {**os.environ, "MPLBACKEND": "Agg", "PYTHONPATH": str(REPO)}
     script = tmp_path / "readme.py"
-    script.write_text("\n".join(snippets))
+    # the axes the first snippet labelled, read back from its figure (issue 26: typeset units)
+    probe = "\nprint('XLABEL', repr(plt.gcf().axes[0].get_xlabel()))\n"
+    script.write_text("\n".join(snippets[:1]) + probe + "\n".join(snippets[1:]))
     run = subprocess.run(
         [sys.executable, str(script)], cwd=tmp_path, env=env, capture_output=True, text=True,
         timeout=300,
     )  # fmt: skip
     assert run.returncode == 0, run.stderr
     assert "96 of 96 points computed" in run.stdout
+    xlabel = next(ln for ln in run.stdout.splitlines() if ln.startswith("XLABEL"))
+    assert "rad$^2$ s$^{-2}$" in xlabel and "rad2 s-2" not in xlabel, xlabel
 
     png = tmp_path / "outputs" / "default.success.png"
     img = matplotlib.image.imread(png)

@@ -110,18 +110,20 @@ def reason_lines(grid, done: np.ndarray, attrs, gains: tuple[str, ...], read) ->
     them, then per gain setting (one row each, in % of the setting's done points); a store
     that does not record them says so. ``read(name)`` gives a variable's values on the grid
     (None: the store lacks it)."""
-    shares = {r: read(f"fail_{r}") for r in REASONS}
-    uncertain = read("success_prob") is not None
+    prob = read("success_prob")
+    uncertain = prob is not None
     if uncertain:
+        shares = {r: read(f"fail_{r}") for r in REASONS}
         if any(v is None for v in shares.values()):
             return [
                 "reasons          not recorded: this uncertain store predates the per-point "
                 "reason shares (fail_*); `sweep run --overwrite` of its config records them"
             ]
-        success = read("success_prob")
+        success = prob
     else:
         values = {n: read(n) for n in NEEDED}
         lacking = [n for n, v in values.items() if v is None]
+        lacking += [f"the {a} attribute" for a in ("t_end", "dt") if attrs.get(a) is None]
         if lacking:
             return [f"reasons          not recoverable: the store lacks {', '.join(lacking)}"]
         t_end, dt = float(attrs.get("t_end")), float(attrs.get("dt"))

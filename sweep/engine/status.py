@@ -128,13 +128,13 @@ def status_text(store: str | Path) -> str:
         def read(name: str):
             return read_chunks(g[name], grid, g[name].fill_value)[0] if name in have else None
 
-        lines.extend(reason_lines(grid, done, a, gains, read))
-        lines.append("")
+        why, *by_setting = reason_lines(grid, done, a, gains, read)
+        lines += [why, ""]
         samples = int(a.get("samples", 1)) if verdict == "success_prob" else None
         lines.extend(
             gain_table(grid, done, success, verdict, gains, coords_attrs(g, grid), samples)
         )
-        lines.append("")
+        lines += [*by_setting, ""]  # why the rest failed, after the success table it explains
         lines.extend(_metric_table(g, grid, names, done))
     else:
         lines.append("success          - (no point done yet)")

@@ -124,6 +124,21 @@ def test_sweep_client_imports_no_jax(tmp_path):
     assert (tmp_path / "t.zarr" / "zarr.json").exists()
 
 
+def test_import_sweep_stays_light_and_the_api_loads_on_first_use(tmp_path):
+    """``import sweep`` imports neither JAX, distributed, xarray's accessor module nor the API
+    (issue 24); ``sweep.run`` loads the API, still without JAX or distributed."""
+    out = run_python(
+        "import sys\n"
+        "import sweep\n"
+        "heavy = ('jax', 'distributed', 'sweep.api')\n"
+        "print([m for m in heavy if m in sys.modules], 'run' in sweep.__all__)\n"
+        "sweep.run, sweep.open, sweep.simulate\n"
+        "print([m for m in heavy if m in sys.modules])\n",
+        tmp_path,
+    )
+    assert out.splitlines() == ["[] True", "['sweep.api']"]
+
+
 def test_every_public_kernels_name_resolves():
     import kernels
 

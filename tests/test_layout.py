@@ -26,6 +26,14 @@ MAY_IMPORT = {
     "sweep.studies": {"sweep.engine", "sweep.store", "sweep.config"},
     "sweep.trust": {"sweep.engine", "sweep.store", "sweep.config"},
     "sweep.views": {"sweep.engine", "sweep.store", "sweep.config"},
+    "sweep.api": {
+        "sweep.views",
+        "sweep.trust",
+        "sweep.studies",
+        "sweep.engine",
+        "sweep.store",
+        "sweep.config",
+    },
     "sweep.commands": {
         "sweep.views",
         "sweep.trust",

@@ -63,8 +63,7 @@ def handle(args: argparse.Namespace) -> int:
     from ..store.dataset import open_store
     from ..views.cost import cost_figure, cost_table
     from ..views.figpath import check_figure_path
-    from ..views.maps import basin_map, can_compare, compare_maps, facet_maps, map_notes
-    from ..views.plots import compare_figure, maps_figure
+    from ..views.storefig import store_figure
 
     if not 10 <= args.dpi <= 1200:
         raise ConfigError(f"--dpi {args.dpi:g}: allowed: 10 <= dpi <= 1200 (dots per inch)")
@@ -88,27 +87,14 @@ def handle(args: argparse.Namespace) -> int:
         if args.title:
             fig.suptitle(args.title)
         kind, notes = "cost", []
-    elif args.facet:
-        maps = facet_maps(ds, args.facet, x=args.x, y=args.y, sel=args.sel, var=args.var)
-        m = maps[0]
-        axes = m.x if m.y is None else f"{m.x}-{m.y}"
-        out = check_figure_path(
-            args.out or store.with_name(f"{stem}.{m.var}.{axes}.by-{args.facet}.png"), "-o"
-        )
-        fig = maps_figure(ds, maps, title=args.title)
-        kind, notes = f"{len(maps)} panels", map_notes(ds, m)
     else:
-        m = basin_map(ds, x=args.x, y=args.y, sel=args.sel, var=args.var)
+        fig, kind, notes, m = store_figure(
+            ds, x=args.x, y=args.y, sel=args.sel, var=args.var, facet=args.facet,
+            compare=args.compare, title=args.title,
+        )  # fmt: skip
         axes = m.x if m.y is None else f"{m.x}-{m.y}"
-        out = check_figure_path(args.out or store.with_name(f"{stem}.{m.var}.{axes}.png"), "-o")
-        if args.compare and can_compare(ds, m):
-            y = m.y or "none"  # a profile stays a profile
-            free, ctrl = compare_maps(ds, x=m.x, y=y, sel=args.sel, var=args.var)
-            fig = compare_figure(ds, free, ctrl, title=args.title)
-            kind, notes = "free vs controlled", map_notes(ds, ctrl)
-        else:
-            fig = maps_figure(ds, [m], title=args.title)
-            kind, notes = "map", map_notes(ds, m)
+        by = f".by-{args.facet}" if args.facet else ""
+        out = check_figure_path(args.out or store.with_name(f"{stem}.{m.var}.{axes}{by}.png"), "-o")
     for line in notes:
         print(f"sweep plot: {line}", file=sys.stderr)
     atomic_write(out, lambda tmp: fig.savefig(tmp, dpi=args.dpi))

@@ -1,12 +1,14 @@
 """The README's Python snippets run as written (issue 8, Must show): on a small store made by
 `sweep run configs/default.toml` at the README's path (outputs/default.zarr), with the
 default grid's gains i0 = 0.35 A and eta = 0.2 that the quick start selects. The quick start
-writes outputs/default.success.png: a real figure of the map the store holds."""
+writes outputs/default.success.png: a real figure of the map the store holds. The From Python
+snippet (issue 24) runs `sweep.run` on configs/default.toml, copied next to the store."""
 
 from __future__ import annotations
 
 import os
 import re
+import shutil
 import subprocess
 import sys
 
@@ -42,6 +44,8 @@ def test_the_readme_snippets_run_as_written_and_draw_the_map(tmp_path):
     assert proc.returncode == 0, proc.stderr
     assert (tmp_path / "outputs" / "default.zarr").is_dir()
 
+    (tmp_path / "configs").mkdir()  # the From Python snippet reads the default config
+    shutil.copy(CONFIGS / "default.toml", tmp_path / "configs" / "default.toml")
     env = {**os.environ, "MPLBACKEND": "Agg", "PYTHONPATH": str(REPO)}
     script = tmp_path / "readme.py"
     script.write_text("\n".join(snippets))
@@ -51,6 +55,16 @@ def test_the_readme_snippets_run_as_written_and_draw_the_map(tmp_path):
     )  # fmt: skip
     assert run.returncode == 0, run.stderr
     assert "96 of 96 points computed" in run.stdout
+    # From Python: sweep.run in memory, its rates with intervals, the store's share done
+    rates = re.findall(
+        r"From Python: i0 = (\S+) A: success (\S+) % \[(\S+), (\S+)\] of 16", run.stdout
+    )
+    assert [r[0] for r in rates] == ["0.0", "0.35"], run.stdout
+    assert all(float(lo) <= float(p) <= float(hi) for _, p, lo, hi in rates), rates
+    assert "100 % of the store is done" in run.stdout
+    assert (
+        matplotlib.image.imread(tmp_path / "outputs" / "python.success.png")[..., :3].std() > 0.05
+    )
 
     png = tmp_path / "outputs" / "default.success.png"
     img = matplotlib.image.imread(png)

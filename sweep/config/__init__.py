@@ -23,6 +23,7 @@ from .fields import RANGE_KEYS, StrictSection, field_rule, is_range_table, key
 from .grid import GridSection, RangeSpec, check_grid_entry, grid_values
 from .loading import apply_overrides, load_config, parse_override, read_config_data
 from .reference import effective_toml, reference_markdown
+from .sampling import SamplingSection
 from .schema import NON_RESULT_KEYS, Config, config_from_dict, result_settings
 from .sections import (
     COMPARED_KINDS,
@@ -86,6 +87,7 @@ __all__ = [
     "RangeSpec",
     "RealismSection",
     "RunSection",
+    "SamplingSection",
     "SimulateSection",
     "Spread",
     "StrictSection",

@@ -25,6 +25,7 @@ from .errors import (
 )
 from .fields import StrictSection, field_rule, field_violation, key
 from .grid import EXPECTED_TYPES, RANGE_ERRORS, GridSection, grid_length, grid_values
+from .sampling import SamplingSection, check_sampling
 from .sections import (
     MULTIFIDELITY,
     ControlSection,
@@ -81,6 +82,13 @@ class Config(StrictSection):
         "around the nominal one, and the store holds success_prob with its 95 % Wilson "
         "interval, t_reach_mean, t_reach_std and coil_energy_mean (docs/ROBUSTNESS.md); "
         "without it, a nominal sweep",
+    )
+    #: basin stability by sampling initial states (sweep.config.sampling, sweep.studies.sampling)
+    sampling: SamplingSection | None = key(
+        None,
+        doc="basin stability by sampling: n initial states drawn in a region of E0, P0, Delta0 "
+        "at every grid point (the gains stay axes); the store holds them on a `sample` "
+        "dimension and success_prob with its 95 % Wilson interval and standard error",
     )
     #: sensor and actuator realism (sweep.config.studies, sweep.engine.lanes): None, the ideal loop
     realism: RealismSection | None = key(
@@ -183,6 +191,7 @@ class Config(StrictSection):
     @model_validator(mode="after")
     def _robustness(self):
         check_studies(self)
+        check_sampling(self)
         return self
 
     # -- derived views ---------------------------------------------------------------------

@@ -111,8 +111,10 @@ def check_size(
             "the limit"
         )
     steps = cfg.integrator.t_end / getattr(cfg.integrator, cfg.finest_dt_key)
-    # every sampled rig of an uncertain sweep is a trajectory of its own
-    core_hours = grid.size * samples_of(cfg) * steps / PLANNING_STEPS_PER_CORE_S / 3600
+    # every sampled rig of an uncertain sweep, and every sampled initial state, is a
+    # trajectory of its own
+    states = cfg.sampling.n if cfg.sampling is not None else 1
+    core_hours = grid.size * samples_of(cfg) * states * steps / PLANNING_STEPS_PER_CORE_S / 3600
     big = []
     if grid.size > lim.confirm_points:
         big.append(f"{grid.size:,} points (limits.confirm_points = {lim.confirm_points:,})")

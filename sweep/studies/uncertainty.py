@@ -60,7 +60,7 @@ PRODUCT = register_product(
         "sweep run",
         partial(compute_chunk, layout=layout),
         layout,
-        claims=lambda cfg: cfg.uncertainty is not None,
+        claims=lambda cfg: cfg.uncertainty is not None and cfg.sampling is None,
         verdict="success_prob",
         success_line=success_line,
     )

@@ -423,9 +423,14 @@ def map_title(ds: xr.Dataset, m: BasinMap, maps: Sequence[BasinMap] = ()) -> str
     reduced = [d for d in m.reduced if all(d in k.reduced for k in maps)]
     fixed = m.fixed or m.selected
     shared = [d for d in fixed if all((k.fixed or k.selected).get(d) == fixed[d] for k in maps)]
+    sampled = str(ds.attrs.get("sampling_dims", "")).split()  # [sampling]: no fixed value
+    shared = [d for d in shared if d not in sampled]
     lines = [reduction_word(replace(m, reduced=tuple(reduced)))]
     if reduced:
         lines[0] += f" over {_reduced_text(m, reduced)}"
+    if sampled:
+        n = ds.sizes.get("sample", "?")
+        lines.append(f"over {n} sampled initial states, {ds.attrs.get('sampling_region', '')}")
     sel = selection_text(ds, m, shared)
     if sel:
         lines.append(f"at {sel}")

@@ -4,6 +4,7 @@ success rates with Wilson intervals over the computed points only, and the share
 from __future__ import annotations
 
 import os
+import sys
 import tomllib
 from collections.abc import Sequence
 
@@ -27,6 +28,20 @@ def open(store: str | os.PathLike) -> xr.Dataset:
     from ..store.dataset import open_store
 
     return open_store(store)
+
+
+def show_figures_in_ipython() -> None:
+    """In an IPython session (Jupyter), show a ``matplotlib.figure.Figure`` as PNG when it is
+    a cell's value: the views make figures without pyplot, which IPython would show as text."""
+    ipython = sys.modules.get("IPython")
+    shell = ipython.get_ipython() if ipython is not None else None
+    if shell is None:
+        return
+    from IPython.core.pylabtools import print_figure
+    from matplotlib.figure import Figure
+
+    png = shell.display_formatter.formatters["image/png"]
+    png.for_type(Figure, lambda fig: print_figure(fig, "png", bbox_inches="tight"))
 
 
 def _sel_items(sel: dict[str, float] | Sequence[str] | None) -> list[str]:
@@ -120,6 +135,7 @@ class MagpendAccessor:
             self._ds, x=x, y=y, sel=_sel_items(sel), var=var, facet=facet, compare=compare,
             title=title,
         )  # fmt: skip
+        show_figures_in_ipython()
         return fig
 
     def free_vs_controlled(

@@ -26,6 +26,7 @@ import os
 import shutil
 import sys
 import tempfile
+import warnings
 from collections.abc import Iterator, Mapping
 from pathlib import Path
 from typing import TYPE_CHECKING, Any
@@ -101,6 +102,9 @@ def compute(cfg: Config, store: Path, name: str, *, workers, scheduler, client, 
     with contextlib.ExitStack() as stack:
         if not progress:  # the run's lines (the engine's log) go nowhere
             stack.enter_context(contextlib.redirect_stdout(io.StringIO()))
+            with warnings.catch_warnings():  # no widget advice for a bar that is not shown
+                warnings.simplefilter("ignore")
+                import tqdm.auto  # noqa: F401
         if here:
             client = stack.enter_context(in_process_client())
             workers = None

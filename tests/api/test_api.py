@@ -59,9 +59,10 @@ def stores(tmp_path_factory):
     (tmp / "tiny.toml").write_text(TOML)
     # the CLI's run and a script's run (in its own process, paused after a few chunk commits
     # by tests/_pause, killed there) go on while this process computes in memory
-    cli = subprocess.Popen([*sweep_command(), "run", "tiny.toml", "-o", "cli.zarr", "-q"],
-                           cwd=tmp, env=env(), stdout=subprocess.PIPE, stderr=subprocess.STDOUT,
-                           text=True)  # fmt: skip
+    argv = [*sweep_command(), "run", "tiny.toml", "-o", "cli.zarr", "-q", "--workers=1"]
+    cli = subprocess.Popen(
+        argv, cwd=tmp, env=env(), stdout=subprocess.PIPE, stderr=subprocess.STDOUT, text=True
+    )
     store, marks = tmp / "killed.zarr", tmp / "marks"
     marks.mkdir()
     pause = {
@@ -110,17 +111,25 @@ def test_run_in_memory_and_resumed_store_are_the_cli_store(stores):
 
 
 def test_overrides_and_config_forms(stores, tmp_path):
-    """A path, TOML text, a Config, ``grid__E0=`` and ``set={}`` give the same sweep."""
+    """A path, TOML text, a Config and a dict, with ``grid__E0=`` and ``set={}``, are the same
+    config; its run holds the values of the full grid's run at those points."""
+    from sweep.api.configs import resolve
+
     path = tmp_path / "tiny.toml"
     path.write_text(TOML)
-    one = {"grid": {**CONFIG["grid"], "E0": [8.0], "i0": [0.35]}}
-    want = sweep.run({**CONFIG, **one}, progress=False)
-    for config in (str(path), TOML, sweep.load_config(path)):
-        got = sweep.run(config, grid__E0=[8.0], set={"grid.i0": [0.35]}, progress=False)
-        xr.testing.assert_identical(got.drop_attrs(), want.drop_attrs())
-        assert got.magpend.config.fingerprint() == want.magpend.config.fingerprint()
+    over = {"set": {"grid.i0": [0.35]}, "overrides": {"grid__E0": [8.0]}}
+    prints = {
+        resolve(c, over["set"], over["overrides"])[0].fingerprint()
+        for c in (str(path), path, TOML, sweep.load_config(path), CONFIG)
+    }
+    assert len(prints) == 1
+    got = sweep.run(str(path), grid__E0=[8.0], set={"grid.i0": [0.35]}, progress=False)
+    want = stores["memory"].sel(E0=[8.0], i0=[0.35])
+    xr.testing.assert_equal(got.drop_attrs(), want.drop_attrs())
     with pytest.raises(sweep.ConfigError, match="grid"):
         sweep.run(CONFIG, grid__E0="many", progress=False)
+    with pytest.raises(sweep.ConfigError, match="workers"):
+        sweep.run(CONFIG, workers=1.5, progress=False)
 
 
 def test_accessor_rates_figure_and_free_vs_controlled(stores, tmp_path):

@@ -13,16 +13,17 @@ import numpy as np
 import pytest
 
 import sweep
+from sweep.cli import main
 from sweep.config import ConfigError, SamplingSection, config_from_dict
 from sweep.studies.sampling import shares
-from tests._cli import sweep as run_cli
 from tests._configs import small_sweep
 
 TWO_PI = 2 * math.pi
 #: the region: E0 x Delta0 at P0 = 0, the feedback_decay law at i0 = 0.35 A, eta = 0.2
 REGION = {"E0": {"start": 8.0, "stop": 32.0}, "Delta0": {"start": 0.0, "stop": TWO_PI}}
-#: the fine grid: cell centres of a 48 x 48 split of the region
-FINE = 48
+#: the fine grid: cell centres of a 40 x 40 split of the region (not a power of 2: a Sobol'
+#: net of 1024 points puts exactly one point in each cell of a 32 x 32 split)
+FINE = 40
 
 
 def _sampling(kind: str = "random", n: int = 256, seed: int = 0) -> SamplingSection:
@@ -82,7 +83,7 @@ def test_sobol_beats_random_at_n_1024_over_20_seeds(label_map):
                                ** 2 for s in range(20)]))
         for kind in ("random", "sobol")
     }  # fmt: skip
-    assert err["sobol"] / err["random"] < 0.3, err  # measured 0.14
+    assert err["sobol"] / err["random"] < 0.3, err  # measured 0.19
 
 
 def test_the_draws_are_counter_based_and_checked():
@@ -144,21 +145,19 @@ def test_the_same_states_and_values_for_any_chunking_and_worker_count(sampled):
     from distributed import Client, LocalCluster
 
     _, _, ds = sampled
-    with LocalCluster(n_workers=2, threads_per_worker=1, processes=False,
-                      dashboard_address="127.0.0.1:0") as cluster, Client(cluster) as client:  # fmt: skip
+    kw = {"threads_per_worker": 1, "processes": False, "dashboard_address": "127.0.0.1:0"}
+    with LocalCluster(n_workers=2, **kw) as cluster, Client(cluster) as client:
         other = sweep.run(SAMPLED, run__chunk_points=2, client=client, progress=False)
     for name in ("success_prob", "success_se", "sample_E0", "sample_Delta0", "success", "t_reach"):
         np.testing.assert_array_equal(other[name].values, ds[name].values, err_msg=name)
 
 
-def test_status_and_the_profile_show_the_share(sampled):
+def test_status_and_the_profile_show_the_share(sampled, capsys):
     tmp, store, _ = sampled
-    r = run_cli("status", store, cwd=tmp)
-    assert r.returncode == 0, r.stderr
-    assert "basin stability" in r.stdout and "SE" in r.stdout, r.stdout
-    assert "Sobol" in r.stdout
-    r = run_cli("plot", store, "--x", "i0", "--y", "none", "-o", tmp / "p.png", cwd=tmp)
-    assert r.returncode == 0, r.stderr
+    assert main(["status", str(store)]) == 0
+    out = capsys.readouterr().out
+    assert "basin stability" in out and "SE" in out and "Sobol" in out, out
+    assert main(["plot", str(store), "--x", "i0", "--y", "none", "-o", str(tmp / "p.png")]) == 0
     import matplotlib.image
 
     assert matplotlib.image.imread(tmp / "p.png")[..., :3].std() > 0.02

@@ -94,11 +94,16 @@ class MagpendAccessor:
             raise ConfigError(
                 f"over={bad[0]!r}: not a dimension of {var}; allowed: {', '.join(ds[var].dims)}"
             )
-        x = ds[var].astype(np.float64)
-        x = x.where(ds["done"] == 1) if "done" in ds and set(ds["done"].dims) <= set(x.dims) else x
+        x = ds[var]
+        fill = x.attrs.get("_FillValue")  # a store opened undecoded (mask_and_scale=False)
+        x = x.astype(np.float64) if fill is None else x.where(x != fill).astype(np.float64)
+        done = ds.get("done")
+        if done is not None and set(done.dims) <= set(x.dims):
+            x = x.where(done == 1)
         samples = int(ds.attrs.get("samples", 1)) if var == "success_prob" else 1
-        k = (x * samples).sum(dims, skipna=True)
-        n = x.notnull().sum(dims) * samples
+        x = x.drop_attrs()
+        k = (x * samples).sum(dims, skipna=True).compute()
+        n = (x.notnull().sum(dims) * samples).compute()
         lo, hi = wilson(k.values, np.maximum(n.values, 1))
         with np.errstate(invalid="ignore", divide="ignore"):
             rate = k / n

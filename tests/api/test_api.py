@@ -147,7 +147,14 @@ def test_accessor_rates_figure_and_free_vs_controlled(stores, tmp_path):
     assert np.all((r.lo <= r.rate) & (r.rate <= r.hi))
     # held: uint8 with fill 255 on disk, missing where never reached; only the reached count
     h = ds.magpend.success_rate(var="held")
-    assert int(h.n) == int(ds.held.notnull().sum())
+    assert int(h.n) == int(ds.held.notnull().sum()) < ds.held.size
+    # a store read undecoded (uint8 with its fill 255) gives the same rates
+    raw = xr.open_zarr(stores["cli"], mask_and_scale=False)
+    assert raw.held.dtype == np.uint8 and int((raw.held == 255).sum()) > 0
+    for var in ("held", "success"):
+        xr.testing.assert_identical(
+            raw.magpend.success_rate(var=var), ds.magpend.success_rate(var=var)
+        )
 
     fvc = ds.magpend.free_vs_controlled(sel={"P0": 0.0, "eta": 0.2})
     assert "free system" in fvc.free.attrs["label"]

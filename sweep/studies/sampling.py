@@ -30,6 +30,10 @@ NAME = "sampled"
 
 _NAN = float("nan")
 
+#: the most sampled states of one grid point integrated in one batch (a batch's lanes never
+#: interact: the values do not depend on it)
+BATCH_LANES = 4096
+
 PER_STATE = {"coordinates_note": "one value per sampled initial state (dimension sample)"}
 
 #: the share of the sampled trajectories that localize, with its Wilson interval
@@ -104,8 +108,9 @@ def shares(success: np.ndarray, trajectories: int) -> dict[str, np.ndarray]:
 def compute_sampled_chunk(
     store: str, cfg: Config, grid: Grid, chunk: int, records: bytes, epoch: str
 ) -> dict:
-    """The chunk task: for each grid point of the chunk, one batch of the n sampled states
-    (one compiled shape); commits the chunk's block (``sweep.store.write_chunk``)."""
+    """The chunk task: for each grid point of the chunk, the n sampled states in batches of
+    BATCH_LANES lanes (the last one padded: one compiled shape); commits the chunk's
+    block (``sweep.store.write_chunk``)."""
     from ..engine.batch import evaluate_points  # JAX: on the worker
     from ..engine.lanes import draw_index
 
@@ -120,20 +125,25 @@ def compute_sampled_chunk(
     unc = cfg.uncertainty is not None
     per = {v.name: [] for v in lay.metrics if getattr(v, "sample", False)}
     steps = 0
+    width = min(s.n, BATCH_LANES)  # every batch one shape
     for i in range(B):
         pts = {k: np.repeat(v[i : i + 1], s.n) for k, v in points.items()}
         pts.update(states)
         key = (np.uint64(index[i]) * np.uint64(s.n) + np.arange(s.n, dtype=np.uint64)) % 2**32
-        out = evaluate_points(
-            cfg, pts, records=recs, index=key.astype(np.uint32),
-            early_exit=cfg.integrator.early_exit,
-        )  # fmt: skip
+        parts = []
+        for lo in range(0, s.n, width):
+            part = slice(lo, min(lo + width, s.n))
+            parts.append(evaluate_points(
+                cfg, {k: v[part] for k, v in pts.items()}, pad_to=width, records=recs,
+                index=key[part].astype(np.uint32), early_exit=cfg.integrator.early_exit,
+            ))  # fmt: skip
+        out = {k: np.concatenate([np.asarray(p[k]) for p in parts]) for k in parts[0]}
         steps += int(np.rint(np.asarray(out["t_stop"], np.float64) / cfg.model_dt).sum())
         for name in per:
             if name.startswith("sample_"):
                 per[name].append(states[name.removeprefix("sample_")])
             else:
-                per[name].append(np.asarray(out[name.removesuffix("_per_state")]))
+                per[name].append(out[name.removesuffix("_per_state")])
     values = {k: np.stack(v) for k, v in per.items()}
     verdict = values["success_prob_per_state"] if unc else (values["success"] == 1)
     n_traj = s.n * (cfg.uncertainty.samples if unc else 1)

@@ -141,15 +141,23 @@ def test_a_sampled_store_holds_states_shares_and_errors(sampled):
     np.testing.assert_allclose(r.rate.values, ds.success_prob.values.reshape(-1))
 
 
-def test_the_same_states_and_values_for_any_chunking_and_worker_count(sampled):
+def test_the_same_states_and_values_for_any_chunking_batch_and_worker_count(sampled):
     from distributed import Client, LocalCluster
 
     _, _, ds = sampled
     kw = {"threads_per_worker": 1, "processes": False, "dashboard_address": "127.0.0.1:0"}
     with LocalCluster(n_workers=2, **kw) as cluster, Client(cluster) as client:
         other = sweep.run(SAMPLED, run__chunk_points=2, client=client, progress=False)
+    from sweep.studies import sampling
+
+    lanes, sampling.BATCH_LANES = sampling.BATCH_LANES, 5  # batches of 5, 5, 5 and 1 states
+    try:
+        narrow = sweep.run(SAMPLED, progress=False)
+    finally:
+        sampling.BATCH_LANES = lanes
     for name in ("success_prob", "success_se", "sample_E0", "sample_Delta0", "success", "t_reach"):
         np.testing.assert_array_equal(other[name].values, ds[name].values, err_msg=name)
+        np.testing.assert_array_equal(narrow[name].values, ds[name].values, err_msg=name)
 
 
 def test_status_and_the_profile_show_the_share(sampled, capsys):

@@ -10,7 +10,8 @@ package). The faults are chosen by the JSON in $MAGPEND_TEST_FAULTS, for example
   commits until the file ``release`` exists; what its commit then did is written to
   ``DIR/hold-result`` ("committed" or the exception's class name);
 - delay_s: every task waits this long before it commits (a slow chunk that costs no CPU;
-  the chunk tasks of `sweep run`, of the multi-fidelity averaged pass and of `sweep compare`);
+  the chunk tasks of `sweep run`, of a sampled sweep, of the multi-fidelity averaged pass and of
+  `sweep compare`);
 - batch_delay_s: every dense batch (``sweep.engine.points.evaluate_batch``: the multi-fidelity
   full pass, certify, refine) waits this long before it computes;
 - batch_oserror_once: the first batch (across all workers) raises OSError;
@@ -37,6 +38,7 @@ def dask_setup(worker) -> None:
         return
     import sweep.engine.points as pointwork
     import sweep.engine.tasks as tasks
+    import sweep.studies.sampling as sampling
     import sweep.trust.compare as compare
     import sweep.trust.multifidelity as multifidelity
 
@@ -100,4 +102,5 @@ def dask_setup(worker) -> None:
     # the other chunk tasks write through sweep.store.write_chunk too
     multifidelity.write_chunk = holding_write
     compare.write_chunk = holding_write
+    sampling.write_chunk = holding_write
     pointwork.evaluate_batch = slow_batch

@@ -17,6 +17,7 @@ from sweep.cli import main
 from sweep.config import ConfigError, SamplingSection, config_from_dict
 from sweep.studies.sampling import shares
 from tests._configs import small_sweep
+from tests._contract import Case, StoreContract
 
 TWO_PI = 2 * math.pi
 #: the region: E0 x Delta0 at P0 = 0, the feedback_decay law at i0 = 0.35 A, eta = 0.2
@@ -190,3 +191,31 @@ def test_with_uncertainty_one_interval_over_both():
     lo, hi = wilson(np.rint(p.values * 12), 12)
     np.testing.assert_allclose(ds.success_lo.values, lo)
     np.testing.assert_allclose(ds.success_hi.values, hi)
+
+
+#: the contract's sweep: 4 grid points (i0 x eta) in 4 chunks, 8 states each
+CONTRACT = small_sweep(
+    grid={"E0": "[20.0]", "P0": "[0.0]", "Delta0": "[0.0]", "i0": "[0.1, 0.35]",
+          "eta": "[0.2, 1.0]"},
+    chunk_points=1,
+    extra=SAMPLED[SAMPLED.index("[sampling]") :].replace("n = 16", "n = 8"),
+)  # fmt: skip
+
+
+@pytest.fixture(scope="module")
+def contract_work(tmp_path_factory):
+    """The contract's folder: its config and the undisturbed store, made by sweep.run."""
+    work = tmp_path_factory.mktemp("sampled-contract")
+    (work / "s.toml").write_text(CONTRACT)
+    sweep.run(work / "s.toml", work / "finished.zarr", progress=False)
+    return work
+
+
+@pytest.mark.slow
+class TestSampledContract(StoreContract):
+    """The store contract (tests/_contract.py) for a sampled sweep: per-state blocks (grid +
+    sample) killed, resumed, damaged and repaired to the undisturbed store."""
+
+    @pytest.fixture
+    def case(self, contract_work) -> Case:
+        return Case(contract_work, ("run", "s.toml"), contract_work / "finished.zarr", 4)

@@ -110,9 +110,10 @@ def test_run_in_memory_and_resumed_store_are_the_cli_store(stores):
     assert "sweep.run" in resumed.attrs["history"]
 
 
-def test_overrides_and_config_forms(stores, tmp_path):
+def test_overrides_and_config_forms(stores, tmp_path, capsys):
     """A path, TOML text, a Config and a dict, with ``grid__E0=`` and ``set={}``, are the same
-    config; its run holds the values of the full grid's run at those points."""
+    config; its run holds the values of the full grid's run at those points and shows its
+    progress bar (``progress=False`` elsewhere: silent)."""
     from sweep.api.configs import resolve
 
     path = tmp_path / "tiny.toml"
@@ -123,7 +124,10 @@ def test_overrides_and_config_forms(stores, tmp_path):
         for c in (str(path), path, TOML, sweep.load_config(path), CONFIG)
     }
     assert len(prints) == 1
-    got = sweep.run(str(path), grid__E0=[8.0], set={"grid.i0": [0.35]}, progress=False)
+    capsys.readouterr()
+    got = sweep.run(str(path), grid__E0=[8.0], set={"grid.i0": [0.35]})
+    out = capsys.readouterr()
+    assert "100%" in out.err and "4.00/4.00" in out.err, out.err  # the tqdm.auto bar
     want = stores["memory"].sel(E0=[8.0], i0=[0.35])
     xr.testing.assert_equal(got.drop_attrs(), want.drop_attrs())
     with pytest.raises(sweep.ConfigError, match="grid"):

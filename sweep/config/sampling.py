@@ -18,6 +18,9 @@ from .fields import StrictSection, key
 
 #: the most states a region may draw (each grid point integrates all of them)
 MAX_SAMPLED = 2**20
+#: the most trajectories of one chunk (grid points x states): a chunk's per-state metrics
+#: are held in a worker's memory until it commits them (about 100 bytes each)
+MAX_CHUNK_TRAJECTORIES = 2**22
 
 
 class Region(StrictSection):
@@ -126,6 +129,14 @@ def check_sampling(cfg) -> None:
                 f"grid.{name} sweeps {grid_length(entries[name])} values but sampling.{name} "
                 f"samples it; give grid.{name} one value or drop it from the grid"
             )
+    per_chunk = cfg.run.chunk_points * s.n
+    if per_chunk > MAX_CHUNK_TRAJECTORIES:
+        fits = max(1, MAX_CHUNK_TRAJECTORIES // s.n)
+        raise ValueError(
+            f"run.chunk_points = {cfg.run.chunk_points} grid points x sampling.n = {s.n} states "
+            f"= {per_chunk:,} trajectories per chunk, more than {MAX_CHUNK_TRAJECTORIES:,} (a "
+            f"chunk's per-state metrics are held in memory); set run.chunk_points <= {fits}"
+        )
     if cfg.model.kind == "multifidelity":
         raise ValueError(
             "sampling is not available for model.kind = 'multifidelity'; use 'full' or 'averaged'"

@@ -98,6 +98,8 @@ def test_the_draws_are_counter_based_and_checked():
         config_from_dict({"sampling": {"kind": "sobol", "n": 100, **REGION}})
     with pytest.raises(ConfigError, match=r"grid\.E0 sweeps"):
         config_from_dict({"grid": {"E0": [8.0, 16.0]}, "sampling": REGION})
+    with pytest.raises(ConfigError, match=r"run\.chunk_points <= 2048"):
+        config_from_dict({"run": {"chunk_points": 4096}, "sampling": {"n": 2048, **REGION}})
 
 
 #: a sampled sweep: 16 states of the region at i0 in {0, 0.35} A (2 grid points)

@@ -24,6 +24,7 @@ from .grid import GridSection, RangeSpec, check_grid_entry, grid_values
 from .loading import apply_overrides, load_config, parse_override, read_config_data
 from .plausible import NEGATIVE_SHARE, TYPICAL, Typical, plausibility_warnings, typical_keys
 from .reference import effective_toml, reference_markdown
+from .sampling import SamplingSection
 from .schema import NON_RESULT_KEYS, Config, config_from_dict, result_settings
 from .sections import (
     COMPARED_KINDS,
@@ -89,6 +90,7 @@ __all__ = [
     "RangeSpec",
     "RealismSection",
     "RunSection",
+    "SamplingSection",
     "SimulateSection",
     "Spread",
     "StrictSection",

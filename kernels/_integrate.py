@@ -41,6 +41,7 @@ from ._spec import (
     MIN_WIDTH,
     SEGMENT_TIME,
     Inputs,
+    Kick,
     Loop,
     Program,
     SaveAt,
@@ -144,6 +145,20 @@ def _take_lanes(tree, sel):
     )
 
 
+def kick_lanes(model, kick: Kick | None, B: int, dtype) -> Kick | None:
+    """The Kick as the compiled loop takes it: step int32 (B,), du of the dtype (4, B);
+    a model without ``Model.kick`` refuses one (ValueError)."""
+    if kick is None:
+        return None
+    if model.kick is None:
+        raise ValueError(f"model {model.name!r} takes no kick (its record has no kick function)")
+    du = jnp.asarray(kick.du, dtype)
+    if du.shape[:1] != (4,):
+        raise ValueError(f"kick.du must have shape (4,) or (4, B), got {du.shape}")
+    step_ = jnp.broadcast_to(jnp.asarray(kick.step, jnp.int32), (B,))
+    return Kick(step_, jnp.broadcast_to(du.reshape(4, -1), (4, B)))
+
+
 def _block_width(schedule: Schedule, B: int) -> int:
     """The lanes of one block of the early-exit loop (checked)."""
     width = schedule.block_lanes or min(BLOCK_LANES, 1 << (B - 1).bit_length())
@@ -222,7 +237,7 @@ def integrate_metrics(
     g = controller.limit(controller.gains_of(inputs.gains))
     g = batch_tree(g, n_points, dtype)
     th = batch_tree(inputs.thresholds or Thresholds(), n_points, dtype)
-    lanes = Inputs(p, g, th)
+    lanes = Inputs(p, g, th, kick_lanes(model, inputs.kick, n_points, dtype))
     if B > n_points:
         pad = np.zeros(B - n_points, dtype=int)  # copies of trajectory 0, dropped at the end
         sel = np.concatenate([np.arange(n_points), pad])
@@ -339,6 +354,8 @@ def integrate_trajectory(
     loop : Loop, optional
         The realistic loop (an observer's rig, sensor and actuator stages); the trajectory
         then holds the currents the plant carried. None or an ideal Loop: the ideal loop.
+        With ``inputs.kick``, the step of ``integrate_metrics`` runs it (the currents the
+        plant carried are returned).
 
     Returns
     -------
@@ -366,7 +383,7 @@ def integrate_trajectory(
     g = controller.limit(controller.gains_of(inputs.gains))  # as integrate_metrics' loop
     prog = spec.program._replace(metrics=())
     lp = loop_inputs(spec.model, loop, 1, dtype)
-    if lp is None:
+    if lp is None and inputs.kick is None:
         ys = np.asarray(_trajectory(prog, save_every, n_saves, y0, inputs.params, g))
         currents = None
         if save.currents:
@@ -375,7 +392,8 @@ def integrate_trajectory(
     p = batch_tree(inputs.params, 1, dtype)
     g = batch_tree(g, 1, dtype)
     th = batch_tree(_NEVER_STOP, 1, dtype)
-    ys, cs = _loop_trajectory(prog, save_every, n_saves, y0, Inputs(p, g, th), lp)
+    kick = kick_lanes(spec.model, inputs.kick, 1, dtype)
+    ys, cs = _loop_trajectory(prog, save_every, n_saves, y0, Inputs(p, g, th, kick), lp)
     return Trajectory(t, np.asarray(ys), np.asarray(cs))
 
 

@@ -147,6 +147,17 @@ def _all_finite(y):
     return jnp.all(jnp.isfinite(y), axis=0)
 
 
+def kicked(model: Model, inputs: Inputs, n, t, y):
+    """The internal state y at step n (time t) after ``inputs.kick`` where its step is n
+    (unchanged elsewhere, and without a kick)."""
+    kick = inputs.kick
+    if kick is None:  # static: the carry's structure
+        return y
+    y_s = stacked(y)
+    moved = model.kick(t, y_s, kick.du, inputs.params)
+    return internal(model, jnp.where(n == kick.step, moved, y_s))
+
+
 def select(mask, a, b):
     """Leaf by leaf: a where mask, else b."""
     return jax.tree_util.tree_map(lambda u, v: jnp.where(mask, u, v), a, b)
@@ -243,6 +254,7 @@ def step(prog: Program, inputs: Inputs, n, c: Carry) -> Carry:
     core = c.core
     t = jnp.asarray(n, core.E0.dtype) * dt
     y_new = closed_loop_rk(prog, p, g, t, core.y, currents=(core.i1, core.i2))
+    y_new = kicked(prog.model, inputs, n + 1, t + dt, y_new)
     # the plant's energy variables: the metrics' and, here, also the controller's observation
     E, P, Q = model.observe(y_new, p)
     i1, i2 = controller.currents(t + dt, (E, P, Q), g, p)
@@ -391,6 +403,7 @@ def _step_real(prog: Program, inputs: Inputs, n, c: Carry) -> Carry:
     else:
         k1 = rhs(t, core.y, p, core.i1, core.i2)
         y_new = rk_step(lambda t_, y_: rhs(t_, y_, p, *law_at(t_, y_)), t, core.y, dt, tableau, k1)
+    y_new = kicked(model, inputs, n + 1, t + dt, y_new)
     obs = model.observe(y_new, p)  # the plant's own energy variables: the metrics'
     measured, back = (None,) * 4, (None, None)
     if rz.sensing:

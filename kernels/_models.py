@@ -109,6 +109,10 @@ class Model:
     variants : callable, optional
         ``variants(**options) -> Model``: the form of those option values (default: this
         one, whatever they are).
+    kick : callable, optional
+        ``kick(t, y, du, params) -> y``: the state y (stacked, shape (n_state, ...)) at time t
+        after an instantaneous change du = (Omega dphi1, dv1, Omega dphi2, dv2) of the
+        angles and velocities (``kernels.Kick``); None: the form takes no kick.
     """
 
     name: str
@@ -128,6 +132,7 @@ class Model:
     label: str = ""
     options: tuple[Option, ...] = ()
     variants: Callable[..., Model] | None = None
+    kick: Callable | None = None
 
     def __post_init__(self):
         for field in ("from_epd", "from_angles", "series"):
@@ -319,6 +324,11 @@ def _full_from_angles(x, p):
     return x
 
 
+def _full_kick(t, y, du, p):
+    w = 1.0 / p.Omega
+    return y + jnp.stack([du[0] * w, du[1], du[2] * w, du[3]])
+
+
 def _full_variants(friction_smoothing):
     return full_model(friction_smoothing)
 
@@ -333,6 +343,7 @@ FULL = Model(
     from_angles=_full_from_angles,
     series=_full_series,
     label="full (6)-(7)",
+    kick=_full_kick,
     options=(
         Option(
             "friction_smoothing",
@@ -390,6 +401,23 @@ def _envelope_from_angles(x, p):
     return _descriptors.envelope_from_state(x, p.Omega)
 
 
+def _envelope_kick(t, w, du, p):
+    """z_j = w_j exp(-i Omega t) = Omega phi_j + i v_j, so dw_j = (du_re + i du_im)
+    exp(i Omega t)."""
+    c, s = jnp.cos(p.Omega * t), jnp.sin(p.Omega * t)
+    return w + jnp.stack(
+        [du[0] * c - du[1] * s, du[0] * s + du[1] * c, du[2] * c - du[3] * s, du[2] * s + du[3] * c]
+    )
+
+
+def _epd_kick(t, y, du, p):
+    """Through the envelope of (E, P, Delta) at fast phase 0 (psi1 = 0): the averaged state
+    holds no fast phase, so the kick's phase is taken relative to pendulum 1's carrier."""
+    w = _descriptors.envelope_from_epd(y[0], y[1], y[2])
+    w = w + du
+    return jnp.stack(_descriptors.epd_from_envelope(w))
+
+
 def _envelope_rhs(t, w, p, i1, i2):
     return _averaged.envelope_rhs(t, w, p, i1, i2)
 
@@ -417,6 +445,7 @@ ENVELOPE = Model(
     kind="averaged",
     step="averaged_dt",
     label="averaged (envelope)",
+    kick=_envelope_kick,
 )
 EPD = Model(
     "epd",
@@ -433,6 +462,7 @@ EPD = Model(
     kind="averaged",
     step="averaged_dt",
     label="averaged (epd)",
+    kick=_epd_kick,
 )
 #: (17) exactly as printed (with the Omega^2/E^2 erratum); for tests and comparisons only:
 #: not registered (no config selects it)

@@ -6,10 +6,10 @@ on what it is keyed by (here: seed, grid index, sample index, stream, step), nev
 order, the batch, the chunk or the process that computes it. ``philox4x32`` is checked
 against the Random123 known-answer vectors (tests/studies/test_uncertainty.py).
 
-Streams of the counter word c1 (the sweep's draws and the kernels' noise must never share
-one): ``STREAM_NOISE`` for measurement noise, ``STREAM_RIG + k`` for the k-th rig field
-(``RIG_FIELDS`` order). This module imports without JAX: ``xp`` is numpy or jax.numpy.
-"""
+Streams of the counter word c1 (the sweep's draws and the kernels' noise must never share one):
+``STREAM_NOISE`` for measurement noise, ``STREAM_SHOCK`` (and the next one) for the directions
+of a shock search, ``STREAM_RIG + k`` for the k-th rig field (``RIG_FIELDS`` order). This
+module imports without JAX: ``xp`` is numpy or jax.numpy."""
 
 from __future__ import annotations
 
@@ -18,6 +18,7 @@ from typing import Any, NamedTuple
 __all__ = [
     "STREAM_NOISE",
     "STREAM_RIG",
+    "STREAM_SHOCK",
     "NoiseKey",
     "normal_pair",
     "philox4x32",
@@ -34,6 +35,8 @@ _TWO_M53 = 1.0 / 9007199254740992.0
 
 #: counter word c1 of the measurement noise (kernels) and of rig field k (sweep draws)
 STREAM_NOISE = 1
+#: counter words c1 of a shock search's directions (two blocks: four normal draws)
+STREAM_SHOCK = 2
 STREAM_RIG = 16
 
 

@@ -25,6 +25,7 @@ from ._rk import RK4, ButcherTableau
 
 __all__ = [
     "Inputs",
+    "Kick",
     "Loop",
     "SaveAt",
     "Schedule",
@@ -212,6 +213,25 @@ class Schedule(NamedTuple):
     steps_per_iteration: int = STEPS_PER_ITERATION
 
 
+class Kick(NamedTuple):
+    """A state perturbation at one step of each trajectory (a push, a shock).
+
+    Parameters
+    ----------
+    step : int or array (B,)
+        The step number n_k >= 1: the state at t = n_k dt is replaced by the kicked one
+        before its verdict, its observation and the law's currents are computed (a step
+        number past the horizon never kicks).
+    du : array, shape (4,) or (4, B)
+        The kick in energy coordinates (Omega dphi1, dv1, Omega dphi2, dv2), rad/s with the
+        plant's Omega: the energy (9) of the kick alone is |du|^2 / 2, rad^2/s^2.
+        ``Model.kick`` maps it onto the model's state.
+    """
+
+    step: ArrayLike
+    du: ArrayLike
+
+
 class Inputs(NamedTuple):
     """The runtime inputs of a batch: each field 0-d (uniform) or broadcastable to (B,).
 
@@ -224,11 +244,15 @@ class Inputs(NamedTuple):
         ``i_max`` (A) is the driver's current limit.
     thresholds : Thresholds, optional
         Default ``Thresholds()``; unused by a saved trajectory, which runs to t_end.
+    kick : Kick, optional
+        A state perturbation at a step of each trajectory; None (default): none, and the
+        programs are those of no kick.
     """
 
     params: ModelParams
     gains: Mapping[str, ArrayLike] | None = None
     thresholds: Thresholds | None = None
+    kick: Kick | None = None
 
 
 class Loop(NamedTuple):

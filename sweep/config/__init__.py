@@ -39,6 +39,8 @@ from .sections import (
     SuccessSection,
     model_kinds,
 )
+from .shock import NORMS as SHOCK_NORMS
+from .shock import ShockSection
 from .studies import (
     DEFAULT_SEED,
     ENCODER_STEP,
@@ -73,6 +75,7 @@ __all__ = [
     "REALISM_DIMS",
     "REFERENCE",
     "SCHEDULER_ADDRESS",
+    "SHOCK_NORMS",
     "VELOCITY_FILTER",
     "ClusterSection",
     "Config",
@@ -86,6 +89,7 @@ __all__ = [
     "RangeSpec",
     "RealismSection",
     "RunSection",
+    "ShockSection",
     "SimulateSection",
     "Spread",
     "StrictSection",

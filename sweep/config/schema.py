@@ -37,6 +37,7 @@ from .sections import (
     SimulateSection,
     SuccessSection,
 )
+from .shock import ShockSection
 from .studies import RealismSection, UncertaintySection, check_studies
 from .text import dump_toml
 from .validity import check_initial_amplitude
@@ -88,6 +89,13 @@ class Config(StrictSection):
         doc="sensor and actuator realism, each stage off unless given (docs/ROBUSTNESS.md); "
         "without it (and without a realism grid dimension), the ideal loop, computed exactly "
         "as the model alone",
+    )
+    #: [shock]: the minimal fatal shock search of `sweep shock` (sweep.studies.shock); None:
+    #: its defaults there, and no effect on any other command
+    shock: ShockSection | None = key(
+        None,
+        doc="the minimal fatal shock search of `sweep shock` (docs/ROBUSTNESS.md): when the "
+        "kick comes, its norm, the magnitudes and directions tried; other commands ignore it",
     )
     #: [multifidelity]: acts (and enters the fingerprint) only for model.kind =
     #: "multifidelity"

@@ -146,6 +146,20 @@ def thresholds(cfg: Config) -> K.Thresholds:
 _model_params = jax.jit(K.model_params)
 
 
+def kick_of_lanes(kick: K.Kick | None, n: int, size: int, S: int) -> K.Kick | None:
+    """The per-point (or per point and sample) kick of ``evaluate_points`` on its lanes:
+    padded to ``size`` points by repeating the last, then point-major as the samples are."""
+    if kick is None:
+        return None
+    step = np.asarray(kick.step, np.int64).reshape(n, -1)
+    du = np.asarray(kick.du, np.float64).reshape(4, n, -1)
+    step = np.broadcast_to(step, (n, S))
+    du = np.broadcast_to(du, (4, n, S))
+    step = np.concatenate([step, np.repeat(step[-1:], size - n, axis=0)])
+    du = np.concatenate([du, np.repeat(du[:, -1:], size - n, axis=1)], axis=1)
+    return K.Kick(step.reshape(-1), du.reshape(4, -1))
+
+
 def evaluate_points(
     cfg: Config,
     points: dict[str, np.ndarray],
@@ -153,10 +167,11 @@ def evaluate_points(
     pad_to: int | None = None,
     records: Records | None = None,
     index: np.ndarray | None = None,
+    kick: K.Kick | None = None,
     **kw,
 ) -> dict[str, np.ndarray]:
-    """evaluate_points(cfg, points, *, pad_to=None, records=None, index=None) -> metrics of
-    each point.
+    """evaluate_points(cfg, points, *, pad_to=None, records=None, index=None, kick=None) ->
+    metrics of each point.
 
     Parameters
     ----------
@@ -173,6 +188,9 @@ def evaluate_points(
         What keys each point's draws (``lanes.draw_index``: its grid index over the
         non-study dimensions); default 0..n-1. Only [uncertainty] draws and [realism] noise
         read it.
+    kick : kernels.Kick, optional
+        A kick per point: step (n,) and du (4, n); with [uncertainty], per sampled rig: step
+        (n, samples) and du (4, n, samples) (or the per-point shapes, shared by the samples).
     **kw
         The fields of ``kernels.Schedule``; ``early_exit`` defaults to
         integrator.early_exit.
@@ -241,7 +259,7 @@ def evaluate_points(
     out = K.integrate_metrics(
         prob.spec,
         jnp.asarray(y0, prob.dtype),
-        K.Inputs(params, g, thresholds(cfg)),
+        K.Inputs(params, g, thresholds(cfg), kick_of_lanes(kick, n, size, S)),
         schedule=K.Schedule(**kw),
         loop=K.Loop(observer, realism),
     )

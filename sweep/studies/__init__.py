@@ -2,13 +2,13 @@
 
 Owns the uncertain sweep (``uncertainty``: every grid point integrated for sampled rigs; its
 store holds the per-point success probability with its 95 % Wilson interval and the other
-aggregates, and optionally every metric per sample), registered as the product "uncertain".
-What each lane of such a batch integrates (the draws of the rigs, the sensor and actuator
-inputs of [realism]) is the batch bridge's (``sweep.engine.lanes``); the sections and their
-checks are the config's (``sweep.config.studies``). May import: sweep.engine, sweep.store,
-sweep.config, kernels.
-"""
+aggregates, and optionally every metric per sample), registered as the product "uncertain"; and
+the minimal fatal shock (``shock``, the search in ``shock_search``), registered as the product
+"shock" (`sweep shock`). What each lane of such a batch integrates (the draws of the rigs, the
+sensor and actuator inputs of [realism]) is the batch bridge's (``sweep.engine.lanes``); the
+sections and their checks are the config's (``sweep.config.studies``). May import:
+sweep.engine, sweep.store, sweep.config, kernels."""
 
-from . import uncertainty
+from . import shock, shock_search, uncertainty
 
-__all__ = ["uncertainty"]
+__all__ = ["shock", "shock_search", "uncertainty"]

@@ -32,12 +32,14 @@ from typing import Any
 
 import numpy as np
 
+import kernels as K
+
 from ..config import Config, samples_of
 from ..engine.lanes import draw_index
 from ..engine.products import Product, register_product
 from ..engine.records import Records, unpack
 from ..store import SAMPLE, SAMPLE_ATTRS, Grid, Layout, StoreVar, write_chunk
-from .shock_search import bisect, directions, kick_steps, settings, summarize
+from .shock_search import bisect, directions, evaluate_kicked, kick_steps, settings, summarize
 
 NAME = "shock"
 BROKEN, UNBROKEN, FAILED, ENDED = 0, 1, 2, 3
@@ -109,15 +111,12 @@ def search_points(cfg: Config, points, index, records=None, pad_to=None) -> dict
     of the points ((n,) each, (n, samples) with [uncertainty]) and ``steps``, the
     trajectory-steps taken. ``pad_to``: the points' batch width (the chunk capacity), so
     every batch of a run has one shape."""
-    from ..engine.batch import evaluate_points  # JAX: on the worker only
-
     sh = settings(cfg)
     n = len(points["E0"])
-    base = evaluate_points(
-        cfg, points, pad_to=pad_to, records=records, index=index,
-        early_exit=cfg.integrator.early_exit,
-    )  # fmt: skip
-    steps = int(np.rint(np.asarray(base["t_stop"], np.float64) / cfg.model_dt).sum())
+    width = (pad_to or n) * sh.directions
+    pts = {k: np.asarray(v, np.float64) for k, v in points.items()}
+    none = K.Kick(np.zeros(n, np.int64), np.zeros((4, n)))  # step 0: no kick, the same program
+    base, steps = evaluate_kicked(cfg, (pts, np.asarray(index, np.uint32)), none, width, records)
     success = np.asarray(base["success"]).astype(bool)
     t_reach = np.asarray(base["t_reach"], np.float64)
     t_stop = np.asarray(base["t_stop"], np.float64)
@@ -126,7 +125,6 @@ def search_points(cfg: Config, points, index, records=None, pad_to=None) -> dict
     before = (step > 0) & (step <= np.rint(t_stop / dt))  # the kick meets a running state
     live = success & before
     units = directions(sh.seed, index, sh.directions, sh.norm)
-    width = (pad_to or n) * sh.directions
     br = bisect(cfg, points, index, step, units, live=live, width=width, records=records)
     out = summarize(br, units, sh.quantile)
     status = np.where(

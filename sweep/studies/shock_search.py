@@ -87,9 +87,10 @@ def _lanes(points: dict[str, np.ndarray], n_dirs: int) -> dict[str, np.ndarray]:
 
 
 def evaluate_kicked(cfg: Config, lanes, kick: K.Kick, width: int, records: Records | None):
-    """evaluate_kicked(cfg, lanes, kick, width, records) -> (success, steps): the kicked
-    lanes' verdicts, (L,) or (L, samples), and their trajectory-steps; the batch padded to
-    ``width`` lanes with dead lanes (E0 = NaN), so every call compiles one shape."""
+    """evaluate_kicked(cfg, lanes, kick, width, records) -> (metrics, steps): the kicked
+    lanes' metrics ((L,) each, (L, samples) with [uncertainty]) and their trajectory-steps;
+    the batch padded to ``width`` lanes with dead lanes (E0 = NaN), so every call of a run
+    (the unkicked one included: kick step 0 never kicks) compiles one program of one shape."""
     from ..engine.batch import evaluate_points  # JAX: on the worker only
 
     pts, index = lanes
@@ -109,10 +110,9 @@ def evaluate_kicked(cfg: Config, lanes, kick: K.Kick, width: int, records: Recor
         cfg, full, records=records, index=idx, kick=K.Kick(step, du),
         early_exit=cfg.integrator.early_exit,
     )  # fmt: skip
-    ok = np.asarray(out["success"])[:L].astype(bool)
-    t_stop = np.asarray(out["t_stop"], np.float64)[:L]
-    steps = int(np.rint(np.nan_to_num(t_stop) / cfg.model_dt).sum())
-    return (ok[:, 0] if cfg.uncertainty is None and ok.ndim > 1 else ok), steps
+    out = {k: np.asarray(v)[:L] for k, v in out.items()}
+    t_stop = np.asarray(out["t_stop"], np.float64)
+    return out, int(np.rint(np.nan_to_num(t_stop) / cfg.model_dt).sum())
 
 
 def bisect(cfg: Config, points, index, step, units, *, live, width=None, records=None):
@@ -157,7 +157,8 @@ def bisect(cfg: Config, points, index, step, units, *, live, width=None, records
             sel = rows[start : start + width]
             pts = {k: v[sel] for k, v in lanes[0].items()}
             kick = K.Kick(np.where(need[sel], step_l[sel], 0), np.sqrt(mag[sel]) * u_l[:, sel])
-            ok, s = evaluate_kicked(cfg, (pts, lanes[1][sel]), kick, width, records)
+            got, s = evaluate_kicked(cfg, (pts, lanes[1][sel]), kick, width, records)
+            ok = np.asarray(got["success"]).astype(bool)
             steps += s
             out[sel] = ~ok.reshape(len(sel), S)
         return out & need

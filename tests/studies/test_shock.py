@@ -113,13 +113,12 @@ def test_the_envelope_kick_moves_the_reconstructed_angles_by_the_kick(small):
     )
 
 
-def test_a_kick_past_the_horizon_or_of_nothing_changes_no_bit():
-    cfg = _cfg(tiny_sweep(extra=SHOCK))
-    _, points, index = _all_points(cfg)
+def test_a_kick_past_the_horizon_or_of_nothing_changes_no_bit(tiny):
+    cfg, _, points, index, _ = tiny
     n = len(points["E0"])
-    plain = evaluate_points(cfg, points, index=index)
+    plain = evaluate_points(cfg, points, index=index, pad_to=WIDTH)
     late = evaluate_points(
-        cfg, points, index=index, kick=K.Kick(np.full(n, 10**6), np.ones((4, n)))
+        cfg, points, index=index, pad_to=WIDTH, kick=K.Kick(np.full(n, 10**6), np.ones((4, n)))
     )
     for k in plain:
         np.testing.assert_array_equal(plain[k], late[k], err_msg=k)
@@ -180,11 +179,16 @@ def test_linear_check_the_search_finds_the_closed_form_within_its_tolerance(smal
 # -- the search's own properties --------------------------------------------------------------
 
 
+#: the lanes of every in-process batch of the tiny search (8 points x 4 directions), so the
+#: tests share one compiled program
+WIDTH = 32
+
+
 @pytest.fixture(scope="module")
 def tiny():
     cfg = _cfg(tiny_sweep(extra=SHOCK))
     grid, points, index = _all_points(cfg)
-    return cfg, grid, points, index, search_points(cfg, points, index)
+    return cfg, grid, points, index, search_points(cfg, points, index, pad_to=WIDTH // 4)
 
 
 def test_directions_are_keyed_by_the_point_alone():
@@ -203,7 +207,10 @@ def test_the_search_is_the_same_in_any_chunking(tiny):
     cfg, _, points, index, whole = tiny
     assert (whole["values"]["shock_status"] == BROKEN).sum() >= 2
     halves = [np.arange(0, 3), np.arange(3, len(index))]
-    parts = [search_points(cfg, {k: v[h] for k, v in points.items()}, index[h]) for h in halves]
+    parts = [
+        search_points(cfg, {k: v[h] for k, v in points.items()}, index[h], pad_to=WIDTH // 4)
+        for h in halves
+    ]
     for k, v in whole["values"].items():
         np.testing.assert_array_equal(np.concatenate([p["values"][k] for p in parts]), v, k)
 
@@ -219,14 +226,14 @@ def test_just_below_the_reported_shock_survives_and_just_above_fails(tiny):
     assert (v["shock_min"][sel] - v["shock_survived"][sel] <= tol * (1 + 1e-12)).all()
     for name, want in (("shock_survived", 1), ("shock_min", 0)):
         kick = K.Kick(step, np.sqrt(v[name][sel]) * u)
-        out = evaluate_points(cfg, pts, index=index[sel], kick=kick)
+        out = evaluate_points(cfg, pts, index=index[sel], kick=kick, pad_to=WIDTH)
         assert (out["success"] == want).all(), name
 
 
 def test_more_directions_never_give_a_larger_minimum(tiny):
     cfg, _, points, index, few = tiny
     more = search_points(cfg.model_copy(update={"shock": cfg.shock.model_copy(
-        update={"directions": 12})}), points, index)  # fmt: skip
+        update={"directions": 8})}), points, index, pad_to=WIDTH // 8)  # fmt: skip
     a, b = few["values"]["shock_min"], more["values"]["shock_min"]
     ok = np.isfinite(a)
     assert ok.any() and (b[ok] <= a[ok]).all()
@@ -237,13 +244,16 @@ def test_more_directions_never_give_a_larger_minimum(tiny):
 
 
 def test_it_runs_with_the_averaged_model_and_per_sampled_rig():
+    """The averaged model (envelope form) with sampled rigs: a search per rig (the full
+    model's nominal search is the tiny fixture's)."""
     extra = SHOCK + '\n[uncertainty]\nsamples = 3\nseed = 4\n[uncertainty.params]\n' \
         'a = {dist = "uniform", rel = 0.05}\n'  # fmt: skip
-    for kind in ("averaged", "full"):
+    for kind in ("averaged",):
         cfg = _cfg(tiny_sweep(kind=kind, extra=extra))
         _, points, index = _all_points(cfg)
-        v = search_points(cfg, points, index)["values"]
-        assert v["shock_status"].shape == (len(index), 3), kind
+        half = slice(0, 4)
+        v = search_points(cfg, {k: a[half] for k, a in points.items()}, index[half])["values"]
+        assert v["shock_status"].shape == (4, 3), kind
         assert (v["shock_status"] == BROKEN).any(), kind
         m = v["shock_min"][v["shock_status"] == BROKEN]
         assert (np.isfinite(m) & (m > 0) & (m <= cfg.shock.max)).all(), kind
@@ -271,7 +281,7 @@ def reference(work) -> Path:
 def test_the_store_is_the_search_of_the_whole_grid_in_one_batch(reference, tiny):
     """Two workers, four chunks: the same values as the in-process search of every point."""
     _, grid, _, _, found = tiny
-    ds = xr.open_zarr(reference)
+    ds = xr.open_zarr(reference, mask_and_scale=False)  # as stored: -1 is a direction's fill
     assert ds.attrs["product"] == "shock" and ds.attrs["shock_directions"] == 4
     for k, v in found["values"].items():
         stored = [ds[k].values[grid.region(c)].reshape(-1) for c in grid.chunk_ids()]

@@ -5,7 +5,7 @@ from __future__ import annotations
 import re
 from typing import Literal
 
-from pydantic import field_validator
+from pydantic import field_validator, model_validator
 
 from .fields import StrictSection, key
 
@@ -37,10 +37,15 @@ class ShockSection(StrictSection):
         doc="the largest magnitude tried (energy of the kick, (9)); a direction that survives "
         "it is unbroken",
     )  # fmt: skip
+    min: float = key(
+        1e-3, gt=0, units="rad2 s-2",
+        doc="the smallest magnitude tried: a direction that fails there is broken at min "
+        "(its minimal fatal shock is at most min); must be below max",
+    )  # fmt: skip
     directions: int = key(16, ge=1, le=4096, doc="directions drawn on the sphere per point")
     bisections: int = key(
-        10, ge=1, le=40, doc="bisection steps on the magnitude per direction: the bracket's "
-        "width is max / 2^bisections",
+        10, ge=1, le=40, doc="bisection steps on the magnitude per direction, geometric "
+        "between min and max: the bracket's ratio hi / lo is (max / min)^(2^-bisections)",
     )  # fmt: skip
     seed: int = key(0, ge=0, lt=2**64, doc="seed of the directions' Philox draws")
     quantile: float = key(
@@ -62,6 +67,17 @@ class ShockSection(StrictSection):
                 f'shock.at = {v!r}: allowed: "t_reach + X" (X >= 0, in s) or a time > 0 in s'
             )
         return v
+
+    @model_validator(mode="after")
+    def _range(self):
+        if not self.min < self.max:
+            raise ValueError(f"shock.min = {self.min} must be below shock.max = {self.max}")
+        return self
+
+    @property
+    def ratio(self) -> float:
+        """The largest hi / lo of a bracket after the bisections."""
+        return (self.max / self.min) ** (0.5**self.bisections)
 
     @property
     def after_reach(self) -> float | None:

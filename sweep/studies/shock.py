@@ -9,10 +9,11 @@ magnitude per direction (``sweep.studies.shock_search``: the rules). Its store h
 - ``shock_status``: 0 broken (some direction fails within shock.max), 1 unbroken (no
   direction fails at shock.max), 2 not successful (no search), 3 the trajectory ends before
   the kick (stopped at the energy floor or a singular boundary first, or the kick comes after
-  t_end);
+  t_end), 4 broken at min (a direction fails at shock.min already);
 - ``shock_min`` (rad^2 s^-2): the minimal fatal shock, the smallest simulated failing
-  magnitude over the directions, and ``shock_survived``, the largest magnitude simulated to
-  survive in that fragile direction (within max / 2^bisections below it);
+  magnitude over the directions (shock.min for status 4), and ``shock_survived``, the
+  largest magnitude simulated to survive in that fragile direction (hi / lo within
+  ``ShockSection.ratio``; 0 for status 4);
 - ``shock_quantile``: the shock.quantile of the fatal magnitudes over the directions (the
   magnitude that breaks that share of them; NaN if fewer break by shock.max);
 - ``shock_broken``: the share of directions broken by shock.max;
@@ -42,8 +43,14 @@ from ..store import SAMPLE, SAMPLE_ATTRS, Grid, Layout, StoreVar, write_chunk
 from .shock_search import bisect, directions, evaluate_kicked, kick_steps, settings, summarize
 
 NAME = "shock"
-BROKEN, UNBROKEN, FAILED, ENDED = 0, 1, 2, 3
-STATUS_FLAGS = ((0, "broken"), (1, "unbroken"), (2, "not_successful"), (3, "ends_before_kick"))
+BROKEN, UNBROKEN, FAILED, ENDED, AT_MIN = 0, 1, 2, 3, 4
+STATUS_FLAGS = (
+    (0, "broken"),
+    (1, "unbroken"),
+    (2, "not_successful"),
+    (3, "ends_before_kick"),
+    (4, "broken_at_min"),
+)
 #: the fragile direction's components in energy coordinates
 FRAGILE = ("fragile_Wphi1", "fragile_v1", "fragile_Wphi2", "fragile_v2")
 
@@ -87,9 +94,10 @@ def layout(cfg: Config, records: Records) -> Layout:
         "shock_at": str(sh.at),
         "shock_norm": sh.norm,
         "shock_max": sh.max,
+        "shock_floor": sh.min,
         "shock_directions": sh.directions,
         "shock_bisections": sh.bisections,
-        "shock_tolerance": sh.max / 2**sh.bisections,
+        "shock_ratio": sh.ratio,
         "shock_seed": str(sh.seed),
         "shock_quantile": sh.quantile,
     }
@@ -127,9 +135,9 @@ def search_points(cfg: Config, points, index, records=None, pad_to=None) -> dict
     units = directions(sh.seed, index, sh.directions, sh.norm)
     br = bisect(cfg, points, index, step, units, live=live, width=width, records=records)
     out = summarize(br, units, sh.quantile)
-    status = np.where(
-        ~success, FAILED, np.where(~before, ENDED, np.where(out["shock_broken"] > 0, 0, 1))
-    ).astype(np.uint8)
+    at_min = out["shock_survived"] == 0
+    searched = np.where(out["shock_broken"] > 0, np.where(at_min, AT_MIN, BROKEN), UNBROKEN)
+    status = np.where(~success, FAILED, np.where(~before, ENDED, searched)).astype(np.uint8)
     values = {"shock_status": status}
     for k in ("shock_min", "shock_survived", "shock_quantile", "shock_broken"):
         values[k] = np.where(live, out[k], np.nan)
@@ -182,8 +190,8 @@ def summary(store: str | Path) -> str:
         f"model            {a.get('model_form', a.get('model'))}, {a.get('magnets')} magnets",
         f"control law      {a.get('control_law')} (target pendulum {a.get('target')})",
         f"shock            at {a.get('shock_at')}, norm {a.get('shock_norm')}, max "
-        f"{a.get('shock_max')} rad2 s-2, {a.get('shock_directions')} directions, tolerance "
-        f"{a.get('shock_tolerance'):.3g} rad2 s-2",
+        f"{a.get('shock_max')} rad2 s-2, min {a.get('shock_floor')}, "
+        f"{a.get('shock_directions')} directions, bracket ratio {a.get('shock_ratio'):.4g}",
         f"points           {int(done.sum()):,} / {done.size:,} done",
     ]
     if not done.all():
@@ -192,11 +200,11 @@ def summary(store: str | Path) -> str:
         done = np.broadcast_to(done[..., None], st.shape)
     counts = ", ".join(f"{name} {int(np.count_nonzero(st[done] == v))}" for v, name in STATUS_FLAGS)
     lines.append(f"shock outcomes   {counts}")
-    ok = done & np.isfinite(m)
+    ok = done & (st == BROKEN)
     if ok.any():
         q = np.percentile(m[ok], [5, 50, 95])
         lines.append(
-            f"shock_min        median {q[1]:.4g} rad2 s-2 over broken points "
+            f"shock_min        median {q[1]:.4g} rad2 s-2 over the broken points "
             f"(5 % {q[0]:.4g}, 95 % {q[2]:.4g})"
         )
         for dim in ds["shock_min"].dims[3 : len(ds["done"].dims)]:

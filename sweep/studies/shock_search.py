@@ -14,9 +14,10 @@ Rules:
 - The kicked trajectory's verdict is the sweep's own ``success`` metric of the whole kicked
   trajectory (the config's s_reach, s_hold, e_floor, status), streamed by the same kernels.
 - Per direction: the magnitude shock.max first; a direction that survives it is unbroken;
-  otherwise bisection on [0, max] (0 survives: the point succeeds) for shock.bisections
-  steps; the bracket (lo survives, hi fails) is at most max / 2^bisections wide and both of
-  its ends were simulated.
+  otherwise shock.min: a direction that fails there is broken at min (lo = 0: the unkicked
+  point succeeds, hi = min); otherwise geometric bisection on [min, max] (mid = sqrt(lo hi))
+  for shock.bisections steps, so the bracket (lo survives, hi fails, both simulated) has
+  hi / lo <= (max / min)^(2^-bisections) (``ShockSection.ratio``).
 
 This module imports no JAX at import time: the evaluation loads ``sweep.engine.batch``.
 """
@@ -165,13 +166,15 @@ def bisect(cfg: Config, points, index, step, units, *, live, width=None, records
 
     top = np.full(shape, float(sh.max))
     broken = fails(top, live_l)
-    lo = np.where(live_l, 0.0, np.nan)
-    hi = np.where(broken, top, np.nan)
+    floor = fails(np.full(shape, float(sh.min)), broken)
+    lo = np.where(live_l, np.where(broken & ~floor, sh.min, 0.0), np.nan)
+    hi = np.where(broken, np.where(floor, sh.min, sh.max), np.nan)
+    search = broken & ~floor
     for _ in range(sh.bisections):
-        mid = 0.5 * (lo + hi)
-        f = fails(np.where(broken, mid, 0.0), broken)
-        hi = np.where(broken & f, mid, hi)
-        lo = np.where(broken & ~f, mid, lo)
+        mid = np.sqrt(np.where(search, lo * hi, 1.0))
+        f = fails(mid, search)
+        hi = np.where(search & f, mid, hi)
+        lo = np.where(search & ~f, mid, lo)
 
     def back(a):
         a = a.reshape(n, D, S)

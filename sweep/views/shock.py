@@ -23,46 +23,52 @@ POLAR_DIRECTIONS = 72
 
 def shock_map(ds, x: str = "i0", y: str = "eta", var: str = "shock_min"):
     """shock_map(ds, x, y, var) -> 2-D DataArray (y, x): the median of ``var`` over every
-    other dimension (and sample), over the points where it is finite."""
-    da = ds[var].where(np.isfinite(ds[var]))
+    other dimension (and sample), over the searched points (shock_status broken, unbroken
+    or broken at min; NaN where a cell has none)."""
+    import warnings
+
+    st = ds["shock_status"]
+    da = ds[var].where((st == 0) | (st == 1) | (st == 4))
     others = [d for d in da.dims if d not in (x, y)]
-    return da.median(others, skipna=True).transpose(y, x)
+    with warnings.catch_warnings():  # a cell without searched points is NaN
+        warnings.simplefilter("ignore", RuntimeWarning)
+        return da.median(others, skipna=True).transpose(y, x).compute()
 
 
 def shock_map_figure(ds, x: str = "i0", y: str = "eta", var: str = "shock_min"):
-    """shock_map_figure(ds, x="i0", y="eta", var="shock_min") -> Figure: the median minimal
-    fatal shock per (x, y) cell (value written in each cell), with the share of the points
-    broken by shock.max beside it."""
+    """shock_map_figure(ds, x="i0", y="eta", var="shock_min") -> Figure: per (x, y) cell the
+    median minimal fatal shock over the searched points and, beside it, the median coil
+    energy of their unkicked trajectories (the price of that tolerance); each cell's value
+    written in it, its number of searched points under it."""
     import matplotlib.pyplot as plt
 
-    m = shock_map(ds, x, y, var)
-    status = ds["shock_status"]
-    searched = status.where(status <= 1)
-    share = (
-        (searched == 0)
-        .where(searched.notnull())
-        .mean([d for d in status.dims if d not in (x, y)])
-        .transpose(y, x)
-    )
-    fig, axes = plt.subplots(1, 2, figsize=(11, 4.2), constrained_layout=True)
-    for ax, data, label, cmap in (
-        (axes[0], m, f"median {var} (rad$^2$ s$^{{-2}}$)", "viridis"),
-        (axes[1], share, "share of searched points broken by shock.max", "magma"),
+    st = ds["shock_status"]
+    searched = ((st == 0) | (st == 1) | (st == 4)).sum([d for d in st.dims if d not in (x, y)])
+    count = np.asarray(searched.transpose(y, x), int)
+    fig, axes = plt.subplots(1, 2, figsize=(11, 4.4), constrained_layout=True)
+    for ax, name, label, cmap in (
+        (axes[0], var, f"median {var} (rad$^2$ s$^{{-2}}$)", "viridis"),
+        (axes[1], "coil_energy", "median coil energy, unkicked (J)", "magma"),
     ):
-        img = ax.imshow(np.asarray(data, float), origin="lower", aspect="auto", cmap=cmap)
+        data = np.asarray(shock_map(ds, x, y, name), float)
+        img = ax.imshow(data, origin="lower", aspect="auto", cmap=cmap)
         fig.colorbar(img, ax=ax, label=label)
         ax.set_xticks(range(ds.sizes[x]), [f"{v:g}" for v in ds[x].values])
         ax.set_yticks(range(ds.sizes[y]), [f"{v:g}" for v in ds[y].values])
         ax.set_xlabel(axis_label(ds, x))
         ax.set_ylabel(axis_label(ds, y))
-        for (i, j), v in np.ndenumerate(np.asarray(data, float)):
+        lo, hi = np.nanmin(data), np.nanmax(data)
+        for (i, j), v in np.ndenumerate(data):
             if np.isfinite(v):
-                ax.text(j, i, f"{v:.3g}", ha="center", va="center", color="w", fontsize=8)
+                dark = v < lo + 0.6 * (hi - lo)
+                ax.text(j, i, f"{v:.3g}\n(n={count[i, j]})", ha="center", va="center",
+                        color="w" if dark else "k", fontsize=7)  # fmt: skip
     a = ds.attrs
     fig.suptitle(
         f"Minimal fatal shock ({a.get('control_law')}): kick at {a.get('shock_at')}, "
-        f"{a.get('shock_norm')} norm, {a.get('shock_directions')} directions, max "
-        f"{a.get('shock_max')} rad$^2$ s$^{{-2}}$"
+        f"{a.get('shock_norm')} norm, {a.get('shock_directions')} directions, "
+        f"{a.get('shock_floor'):g} to {a.get('shock_max'):g} rad$^2$ s$^{{-2}}$; "
+        "blank: no successful point to kick"
     )
     return fig
 

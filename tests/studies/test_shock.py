@@ -54,6 +54,7 @@ Delta0 = [0.0, 1.0]
 [shock]
 at = 0.5
 max = 0.01
+min = 1e-4
 directions = 24
 bisections = 10
 """
@@ -163,17 +164,18 @@ def test_linear_check_the_search_finds_the_closed_form_within_its_tolerance(smal
         y = K.integrate_trajectory(spec, y0, K.Inputs(p), save=K.SaveAt(0.5)).y[-1]
         z.append(y * np.array([p.Omega, 1.0, p.Omega, 1.0]))
     want = _closed_form(np.stack(z, 1), units, cfg.success.s_hold)
-    tol = sh.max / 2**sh.bisections
     broken = want <= sh.max
     assert broken.any() and (~broken).any()  # both kinds of direction are checked
+    assert (want > sh.min).all()
     np.testing.assert_array_equal(br.broken, broken)
-    assert (br.lo[broken] <= want[broken] + 1e-9).all()
-    assert (br.hi[broken] >= want[broken] - 1e-9).all()
-    assert (br.hi[broken] - br.lo[broken] <= tol * (1 + 1e-12)).all()
+    assert (br.lo[broken] <= want[broken] * (1 + 1e-9)).all()
+    assert (br.hi[broken] >= want[broken] * (1 - 1e-9)).all()
+    assert (br.hi[broken] <= br.lo[broken] * sh.ratio * (1 + 1e-12)).all()
+    assert sh.ratio < 1.005
     # the minimum over every direction: E (1 - s_hold) / 2 (the optimal kick), never below it
     E = points["E0"]
     m_min = np.nanmin(np.where(br.broken, br.hi, np.nan), axis=1)
-    assert (m_min >= E * (1 - cfg.success.s_hold) / 2 - tol).all()
+    assert (m_min >= E * (1 - cfg.success.s_hold) / 2 * (1 - 1e-9)).all()
 
 
 # -- the search's own properties --------------------------------------------------------------
@@ -222,8 +224,8 @@ def test_just_below_the_reported_shock_survives_and_just_above_fails(tiny):
     u = np.stack([v[name][sel] for name in FRAGILE])
     step = np.rint(v["t_kick"][sel] / cfg.model_dt).astype(int)
     pts = {k: a[sel] for k, a in points.items()}
-    tol = cfg.shock.max / 2**cfg.shock.bisections
-    assert (v["shock_min"][sel] - v["shock_survived"][sel] <= tol * (1 + 1e-12)).all()
+    ratio = cfg.shock.ratio
+    assert (v["shock_min"][sel] <= v["shock_survived"][sel] * ratio * (1 + 1e-12)).all()
     for name, want in (("shock_survived", 1), ("shock_min", 0)):
         kick = K.Kick(step, np.sqrt(v[name][sel]) * u)
         out = evaluate_points(cfg, pts, index=index[sel], kick=kick, pad_to=WIDTH)

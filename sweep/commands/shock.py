@@ -44,8 +44,9 @@ def _one_point(args, cfg) -> int:
     import kernels as K
 
     from ..config import ConfigError
+    from ..studies.shock_search import kicked_series, polar_search, settings
     from ..views.point import parse_point
-    from ..views.shock import history_figure, polar_figure, polar_search
+    from ..views.shock import history_figure, polar_figure
 
     if not (args.polar or args.history):
         raise ConfigError("--point: give --polar FIG or --history FIG (what to draw)")
@@ -67,9 +68,30 @@ def _one_point(args, cfg) -> int:
     else:
         print("no velocity kick up to shock.max breaks this point")
     if args.polar:
-        _save(polar_figure(theta, br, cfg), args.polar, "--polar")
+        title = f"{args.point}; kick at t = {step * cfg.model_dt:g} s"
+        _save(polar_figure(theta, br, settings(cfg).max, title), args.polar, "--polar")
     if args.history:
-        _save(history_figure(cfg, point.values, theta, br, step), args.history, "--history")
+        if not br.broken.any():
+            raise ConfigError(f"--history: no velocity kick up to shock.max breaks {args.point}")
+        j = int(np.nanargmin(hi))
+        u = np.sqrt(2.0) * np.array([0.0, np.cos(theta[j]), 0.0, np.sin(theta[j])])
+        cases = []
+        for label, mag, color in (
+            ("no kick", 0.0, "0.5"),
+            (f"kick {br.lo[0][j]:.4g} rad$^2$ s$^{{-2}}$ (survives)", br.lo[0][j], "tab:blue"),
+            (f"kick {hi[j]:.4g} rad$^2$ s$^{{-2}}$ (fails)", hi[j], "tab:red"),
+        ):
+            series = kicked_series(cfg, point.values, step, np.sqrt(mag) * u)
+            series["t"] = np.arange(len(series["P"])) * cfg.simulate.save_dt
+            cases.append((label, color, series))
+        t_k = step * cfg.model_dt
+        title = (
+            f"fragile direction {np.rad2deg(theta[j]):.0f} deg in (v1, v2), kick at "
+            f"t = {t_k:g} s; {args.point}"
+        )
+        sign = 1.0 if cfg.control.target == 1 else -1.0
+        fig = history_figure(cases, t_k, cfg.success.s_hold, sign, title)
+        _save(fig, args.history, "--history")
     return 0
 
 

@@ -33,6 +33,10 @@ import kernels as K
 from ..config import Config, ShockSection, samples_of
 from ..engine.records import Records
 
+#: lanes of an early-exit block in a search's batches: the live lanes are packed first, so a
+#: narrow block lets the dead tail of a bisection step cost nothing (never changes a value)
+BLOCK = 64
+
 
 def settings(cfg: Config) -> ShockSection:
     """The config's [shock], or its defaults."""
@@ -109,7 +113,7 @@ def evaluate_kicked(cfg: Config, lanes, kick: K.Kick, width: int, records: Recor
     idx = np.concatenate([np.asarray(index, np.uint32), np.zeros(pad, np.uint32)])
     out = evaluate_points(
         cfg, full, records=records, index=idx, kick=K.Kick(step, du),
-        early_exit=cfg.integrator.early_exit,
+        early_exit=cfg.integrator.early_exit, block_lanes=min(BLOCK, width),
     )  # fmt: skip
     out = {k: np.asarray(v)[:L] for k, v in out.items()}
     t_stop = np.asarray(out["t_stop"], np.float64)
@@ -216,3 +220,46 @@ def summarize(br: Brackets, units: np.ndarray, quantile: float) -> dict[str, np.
     if not sample:
         out = {k: v[..., 0] for k, v in out.items()}
     return out
+
+
+# -- one point: the (v1, v2) plane and the kicked time series ---------------------------------
+
+#: the polar picture's directions: angles of (dv1, dv2) in the velocity plane
+POLAR_DIRECTIONS = 72
+
+
+def polar_search(cfg: Config, values: dict[str, float], n_dirs: int = POLAR_DIRECTIONS):
+    """polar_search(cfg, values, n_dirs) -> (theta (D,), Brackets of (1, D), step n_k): the
+    bisection at one point (its nominal rig) for velocity kicks (0, cos theta, 0, sin theta)
+    sqrt(2 m)."""
+    from ..engine.batch import evaluate_points  # JAX: loaded when called
+
+    cfg = cfg if cfg.uncertainty is None else cfg.model_copy(update={"uncertainty": None})
+    pts = {k: np.asarray([v], np.float64) for k, v in values.items()}
+    index = np.zeros(1, np.uint32)
+    base = evaluate_points(cfg, pts, index=index)
+    if not bool(np.asarray(base["success"]).reshape(-1)[0]):
+        raise ValueError(f"the point {values} does not succeed: no shock to search")
+    step = kick_steps(cfg, np.asarray(base["t_reach"], np.float64).reshape(1))
+    theta = np.linspace(0.0, 2.0 * np.pi, n_dirs, endpoint=False)
+    zero = np.zeros_like(theta)
+    units = np.sqrt(2.0) * np.stack([zero, np.cos(theta), zero, np.sin(theta)])[:, None, :]
+    br = bisect(cfg, pts, index, step, units, live=np.ones(1, bool))
+    return theta, br, int(step[0])
+
+
+def kicked_series(cfg: Config, values: dict[str, float], step: int, du):
+    """kicked_series(cfg, values, step, du) -> the time series (``kernels.trajectory_series``)
+    of the point's trajectory kicked by du (4,) at step ``step`` (nominal rig, ideal loop);
+    du = 0: the unkicked one."""
+    from ..engine.batch import Problem, gains, rig_params  # JAX: loaded when called
+
+    prob = Problem.from_config(cfg)
+    pts = {k: np.asarray(v, np.float64) for k, v in values.items()}
+    params = K.model_params(rig_params(cfg, pts), cfg.model.friction_eps)
+    g = gains(cfg, pts, prob.controller.law)
+    y0 = prob.model.from_epd(pts["E0"], pts["P0"], pts["Delta0"], params)
+    kick = K.Kick(np.int32(step), np.asarray(du, np.float64))
+    save = K.SaveAt(dt=cfg.simulate.save_dt)
+    traj = K.integrate_trajectory(prob.spec, y0, K.Inputs(params, g, None, kick), save=save)
+    return K.trajectory_series(prob.spec, traj, K.Inputs(params, g))

@@ -6,6 +6,7 @@ the composition with the averaged model and [uncertainty], and the store contrac
 from __future__ import annotations
 
 import tomllib
+import warnings
 from pathlib import Path
 
 import numpy as np
@@ -299,3 +300,22 @@ class TestShockContract(StoreContract):
 
     def check_resume(self, case, stdout, committed):
         assert f"({committed} already done)" in stdout, stdout
+
+
+def test_the_map_is_the_median_of_the_searched_points_and_renders(reference, tmp_path):
+    import matplotlib
+
+    matplotlib.use("Agg")
+    from sweep.views.shock import shock_map, shock_map_figure
+
+    ds = xr.open_zarr(reference)
+    m = shock_map(ds, "E0", "Delta0")
+    st = ds.shock_status.values
+    want = np.where((st == 0) | (st == 1) | (st == 4), ds.shock_min.values, np.nan)
+    with warnings.catch_warnings():  # a cell without searched points is NaN
+        warnings.simplefilter("ignore", RuntimeWarning)
+        want = np.nanmedian(want, axis=(1, 3, 4)).T
+    np.testing.assert_allclose(m.values, want, equal_nan=True)
+    out = tmp_path / "map.png"
+    shock_map_figure(ds, "E0", "Delta0").savefig(out)
+    assert out.stat().st_size > 10_000

@@ -191,7 +191,8 @@ def integrate_metrics(
     y0 : array, shape (n_state, B)
         Initial states, converted to ``spec.dtype``.
     inputs : Inputs
-        Rig, gains and thresholds, fields 0-d (uniform) or broadcastable to (B,).
+        Rig, gains and thresholds, fields 0-d (uniform) or broadcastable to (B,); a kick
+        (``Kick``: step (B,), du (4, B)) replaces the state at its step by the kicked one.
     schedule : Schedule, optional
         How the steps run (early exit, segments, blocks); default ``Schedule()``; never
         changes a value.

@@ -75,19 +75,19 @@ def main() -> None:
         return found["steps"], found["success"]
 
     rows = {}
-    cases = (
-        ("plain sweep point", plain),
-        (f"plain sweep point, {copies * n} lanes", plain_wide),
-        ("shock point", shock),
+    cases = (  # (name, call, trajectories of the batch per point of the table)
+        ("plain sweep point", plain, 1),
+        (f"plain sweep point, {copies * n} lanes", plain_wide, copies),
+        ("shock point", shock, 1),
     )
-    for name, f in cases:
+    for name, f, per in cases:
         f()  # compile
         best = np.inf
         for _ in range(args.repeats):
             t0 = time.perf_counter()
             steps, ok = f()
             best = min(best, time.perf_counter() - t0)
-        rows[name] = (steps / n, best / n, ok)
+        rows[name] = (steps / n, best / (n * per), ok)
     quick = " (--quick)" if args.quick else ""
     sh = cfg.shock
     print(

@@ -126,6 +126,23 @@ def test_a_kick_past_the_horizon_or_of_nothing_changes_no_bit(tiny):
         np.testing.assert_array_equal(plain[k], late[k], err_msg=k)
 
 
+def test_the_realistic_loop_takes_the_same_kick(small):
+    """A kick in the realistic step (an observer that assumes the plant's own rig: the
+    realistic code path) gives the ideal step's verdicts and times."""
+    spec = K.Spec(K.FULL, K.Controller("feedback_decay"), dt=1e-3, t_end=2.5)
+    B = 16
+    rng = np.random.default_rng(3)
+    y0 = K.FULL.from_epd(np.full(B, 20.0), np.zeros(B), rng.uniform(0, 6.28, B), small)
+    du = np.sqrt(2 * rng.uniform(0.0, 2.0, B)) * directions(1, np.arange(B), 1)[:, :, 0]
+    inputs = K.Inputs(small, {"i0": 0.35, "eta": 1.0}, None, K.Kick(np.full(B, 1500), du))
+    ideal = K.integrate_metrics(spec, y0, inputs)
+    real = K.integrate_metrics(spec, y0, inputs, loop=K.Loop(observer=small))
+    plain = K.integrate_metrics(spec, y0, inputs._replace(kick=K.Kick(np.full(B, 1500), 0 * du)))
+    np.testing.assert_array_equal(real["success"], ideal["success"])
+    np.testing.assert_allclose(real["t_stop"], ideal["t_stop"])
+    assert (ideal["success"] != plain["success"]).any()  # the kicks matter
+
+
 # -- the linear check -------------------------------------------------------------------------
 
 

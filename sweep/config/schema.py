@@ -5,7 +5,7 @@ from __future__ import annotations
 import hashlib
 import json
 import math
-from typing import Any
+from typing import Any, get_args
 
 import numpy as np
 from pydantic import BaseModel, ValidationError, model_validator
@@ -317,9 +317,13 @@ def _section(path: list[str]) -> type[BaseModel] | None:
     for part in path:
         field = model.model_fields.get(part)
         ann = getattr(field, "annotation", None)
-        if not (isinstance(ann, type) and issubclass(ann, BaseModel)):
+        # an optional section ([uncertainty], [shock]: `Section | None`) is its section
+        kinds = [
+            a for a in (ann, *get_args(ann)) if isinstance(a, type) and issubclass(a, BaseModel)
+        ]
+        if len(kinds) != 1:
             return None
-        model = ann
+        model = kinds[0]
     return model
 
 

@@ -336,3 +336,20 @@ def test_the_map_is_the_median_of_the_searched_points_and_renders(reference, tmp
     out = tmp_path / "map.png"
     shock_map_figure(ds, "E0", "Delta0").savefig(out)
     assert out.stat().st_size > 10_000
+
+
+def test_bad_shock_settings_are_one_line_errors_naming_the_key():
+    from sweep.config import ConfigError
+
+    base = {"grid": {"E0": [10.0], "P0": [0.0], "Delta0": [0.0]}}
+    for shock, words in (
+        ({"nrom": "energy"}, ("shock.nrom", "did you mean shock.norm", "allowed: at, norm")),
+        ({"at": "later"}, ("shock.at = 'later'", '"t_reach + X"')),
+        ({"at": -1.0}, ("shock.at = -1.0", "> 0 s")),
+        ({"min": 5.0, "max": 1.0}, ("shock.min = 5.0", "below shock.max = 1.0")),
+        ({"norm": "kinetic"}, ("shock.norm", "energy", "velocity")),
+    ):
+        with pytest.raises(ConfigError) as err:
+            config_from_dict({**base, "shock": shock})
+        msg = str(err.value)
+        assert "\n" not in msg and all(w in msg for w in words), msg

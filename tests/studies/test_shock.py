@@ -20,7 +20,6 @@ from sweep.engine.lanes import draw_index
 from sweep.store import Grid
 from sweep.studies.shock import BROKEN, FRAGILE, search_points
 from sweep.studies.shock_search import bisect, directions, kick_steps
-from tests._cli import sweep as sweep_cli
 from tests._configs import tiny_sweep
 from tests._contract import Case, StoreContract
 
@@ -290,11 +289,14 @@ def work(tmp_path_factory) -> Path:
 
 
 @pytest.fixture(scope="module")
-def reference(work) -> Path:
+def reference(work, client) -> Path:
+    """The tiny search's store, run on the module's two workers."""
+    from sweep.config import load_config
+    from sweep.studies.shock import run_shock
+
     store = work / "reference.zarr"
-    r = sweep_cli("shock", "shock.toml", "-o", store, "--workers=2", "-q", cwd=work)
-    assert r.returncode == 0, r.stderr
-    assert "shock outcomes" in r.stdout and "shock_min" in r.stdout, r.stdout
+    report = run_shock(load_config(work / "shock.toml"), store, client=client, quiet=True)
+    assert report.chunks_computed == 4
     return store
 
 
@@ -317,6 +319,7 @@ class TestShockContract(StoreContract):
 
     def check_resume(self, case, stdout, committed):
         assert f"({committed} already done)" in stdout, stdout
+        assert "shock outcomes" in stdout and "shock_min" in stdout, stdout  # the summary
 
 
 def test_the_map_is_the_median_of_the_searched_points_and_renders(reference, tmp_path):

@@ -41,6 +41,8 @@ from .sections import (
     SuccessSection,
     model_kinds,
 )
+from .shock import NORMS as SHOCK_NORMS
+from .shock import ShockSection
 from .studies import (
     DEFAULT_SEED,
     ENCODER_STEP,
@@ -77,6 +79,7 @@ __all__ = [
     "REFERENCE",
     "SCHEDULER_ADDRESS",
     "TYPICAL",
+    "SHOCK_NORMS",
     "VELOCITY_FILTER",
     "ClusterSection",
     "Config",
@@ -91,6 +94,7 @@ __all__ = [
     "RealismSection",
     "RunSection",
     "SamplingSection",
+    "ShockSection",
     "SimulateSection",
     "Spread",
     "StrictSection",

@@ -5,7 +5,7 @@ from __future__ import annotations
 import hashlib
 import json
 import math
-from typing import Any
+from typing import Any, get_args
 
 import numpy as np
 from pydantic import BaseModel, ValidationError, model_validator
@@ -39,6 +39,7 @@ from .sections import (
     SimulateSection,
     SuccessSection,
 )
+from .shock import ShockSection
 from .studies import RealismSection, UncertaintySection, check_studies
 from .text import dump_toml
 from .validity import check_initial_amplitude
@@ -97,6 +98,13 @@ class Config(StrictSection):
         doc="sensor and actuator realism, each stage off unless given (docs/ROBUSTNESS.md); "
         "without it (and without a realism grid dimension), the ideal loop, computed exactly "
         "as the model alone",
+    )
+    #: [shock]: the minimal fatal shock search of `sweep shock` (sweep.studies.shock); None:
+    #: its defaults there, and no effect on any other command
+    shock: ShockSection | None = key(
+        None,
+        doc="the minimal fatal shock search of `sweep shock` (docs/ROBUSTNESS.md): when the "
+        "kick comes, its norm, the magnitudes and directions tried; other commands ignore it",
     )
     #: [multifidelity]: acts (and enters the fingerprint) only for model.kind =
     #: "multifidelity"
@@ -324,9 +332,13 @@ def _section(path: list[str]) -> type[BaseModel] | None:
     for part in path:
         field = model.model_fields.get(part)
         ann = getattr(field, "annotation", None)
-        if not (isinstance(ann, type) and issubclass(ann, BaseModel)):
+        # an optional section ([uncertainty], [shock]: `Section | None`) is its section
+        kinds = [
+            a for a in (ann, *get_args(ann)) if isinstance(a, type) and issubclass(a, BaseModel)
+        ]
+        if len(kinds) != 1:
             return None
-        model = ann
+        model = kinds[0]
     return model
 
 

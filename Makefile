@@ -1,6 +1,6 @@
 # Three commands for a fresh machine: `make run` (the default sweep: installs what running
-# needs), `make test` (adds the test tools, runs ruff and the suite) and `make bench` (adds the
-# benchmark peers). Each creates .venv on first use and installs the project from its own
+# needs), `make test` (adds the test tools and the benchmark peers, whose results the suite
+# checks; runs ruff and the suite) and `make bench` (adds the benchmark peers). Each creates .venv on first use and installs the project from its own
 # files; a stamp per extra in .venv says what is installed.
 PYTHON ?= python3
 VENV   ?= .venv
@@ -14,8 +14,9 @@ $(BIN)/.installed-run: pyproject.toml
 	$(BIN)/python -m pip install --quiet -e .
 	touch $@
 
+# the suite also checks the benchmark peers' results (tests/benchmarks), so it takes both extras
 $(BIN)/.installed-test: $(BIN)/.installed-run
-	$(BIN)/python -m pip install --quiet -e '.[test]'
+	$(BIN)/python -m pip install --quiet -e '.[test,bench]'
 	touch $@
 
 $(BIN)/.installed-bench: $(BIN)/.installed-run

@@ -1,5 +1,6 @@
 """The install is split (issue 24): `make run` installs only what running needs, `make test`
-adds the test extra and `make bench` the benchmark extra (read from `make -n`: nothing is
+adds the test extra and the benchmark extra (the suite checks the peers' results), `make bench`
+the benchmark extra (read from `make -n`: nothing is
 installed here); CI runs `make test`."""
 
 from __future__ import annotations
@@ -25,11 +26,11 @@ def _plan(target: str, tmp_path: Path) -> str:
     return r.stdout
 
 
-def test_make_run_installs_only_the_runtime_and_test_and_bench_their_extras(tmp_path):
+def test_make_run_installs_only_the_runtime_and_test_and_bench_add_their_extras(tmp_path):
     run, test, bench = (_plan(t, tmp_path) for t in ("run", "test", "bench"))
     assert "pip install --quiet -e ." in run
     assert "[test]" not in run and "[bench]" not in run
-    assert "-e '.[test]'" in test and "[bench]" not in test and "pytest" in test
+    assert "-e '.[test,bench]'" in test and "pytest" in test
     assert "-e '.[bench]'" in bench and "[test]" not in bench
     assert "make test" in (REPO / ".ci" / "run").read_text()
 

@@ -1,7 +1,8 @@
 # Three commands for a fresh machine: `make run` (the default sweep: installs what running
 # needs), `make test` (adds the test tools and the benchmark peers, whose results the suite
-# checks; runs ruff and the suite) and `make bench` (adds the benchmark peers). Each creates .venv on first use and installs the project from its own
-# files; a stamp per extra in .venv says what is installed.
+# checks; runs ruff and the suite) and `make bench` (adds the benchmark peers). Each creates
+# .venv on first use and installs the project from its own files; a stamp per extra in .venv
+# says what is installed.
 PYTHON ?= python3
 VENV   ?= .venv
 BIN     = $(VENV)/bin

@@ -9,6 +9,7 @@ import re
 import subprocess
 import threading
 import time
+from concurrent.futures import ThreadPoolExecutor
 from pathlib import Path
 
 import pytest
@@ -78,41 +79,34 @@ def work(tmp_path_factory) -> Path:
     return folder
 
 
-def test_the_only_job_cancelled_mid_run_is_replaced_and_the_run_finishes(work, tmp_path):
-    """scancel of the run's only job once 6 chunks are saved: the run logs the end, submits a
-    replacement, and finishes in the same invocation (exit 0) with the local store."""
-    store = tmp_path / "b.zarr"
-    log = tmp_path / "b.log"
-    proc = start_sweep("run", work / "small.toml", "-o", store, "-q", cwd=tmp_path, log=log)
+# -- the scenarios: each a real `sweep run` on Slurm jobs, disturbed as the test says; they run
+# side by side (the test node has room for their jobs) and each test checks its own
+
+
+def _cancelled(work: Path, folder: Path) -> dict:
+    """scancel of the run's only job once 6 chunks are saved."""
+    store, log = folder / "b.zarr", folder / "b.log"
+    proc = start_sweep("run", work / "small.toml", "-o", store, "-q", cwd=folder, log=log)
     try:
         wait_for(lambda: store.exists() and chunks_done(store) >= 6, 180, "6 chunks", proc)
         first = _job_ids(log.read_text())[0]
         subprocess.run(["scancel", first], check=True, timeout=10)
-        assert _wait(proc, 240) == 0, log.read_text()
+        rc = _wait(proc, 240)
     finally:
         if proc.poll() is None:
             proc.kill()
         proc.log.close()
-    out = log.read_text()
-    assert f"job {first} ended (CANCELLED" in out, out
-    assert f"submitting a replacement for job {first} (1 of at most 5 without progress)" in out
-    assert len(_job_ids(out)) == 2, out
-    assert_store_equals(store, _reference(work / "small.toml"))
+    return {"rc": rc, "first": first, "store": store, "out": log.read_text()}
 
 
-def test_jobs_cancelled_as_they_start_end_the_run_with_exit_1_and_the_resume_command(
-    work, tmp_path
-):
-    """Every job of the run cancelled as soon as it runs: after cluster.max_resubmits = 2
-    replacements without progress the run ends (exit 1) within a bound, with one line naming
-    what happened and the command that resumes; that command then finishes the store."""
-    store = tmp_path / "c.zarr"
-    log = tmp_path / "c.log"
+def _always_cancelled(work: Path, folder: Path) -> dict:
+    """Every job cancelled as soon as it runs, with cluster.max_resubmits = 2."""
+    store, log = folder / "c.zarr", folder / "c.log"
     args = ("run", work / "small.toml", "--set", "cluster.max_resubmits=2", "-o", store, "-q")
     stop = threading.Event()
     killer = threading.Thread(target=_cancel_when_running, args=(log, stop), daemon=True)
     t0 = time.monotonic()
-    proc = start_sweep(*args, cwd=tmp_path, log=log)
+    proc = start_sweep(*args, cwd=folder, log=log)
     killer.start()
     try:
         rc = _wait(proc, 120)
@@ -122,10 +116,65 @@ def test_jobs_cancelled_as_they_start_end_the_run_with_exit_1_and_the_resume_com
         if proc.poll() is None:
             proc.kill()
         proc.log.close()
-    elapsed = time.monotonic() - t0
-    out = log.read_text()
-    assert rc == 1, out
-    assert elapsed < 90, f"{elapsed:.0f} s"  # 3 jobs, each a poll and a start
+    return {"rc": rc, "elapsed": time.monotonic() - t0, "store": store, "out": log.read_text()}
+
+
+def _two_runs(folder: Path) -> dict:
+    """Two different stores submitted at once on the same Slurm, one one-core job each."""
+    (folder / "p.toml").write_text(slurm_config(cores=1, grid={"P0": "[-0.6, 0.3]"}))
+    (folder / "q.toml").write_text(slurm_config(cores=1, grid={"E0": "[10.0, 30.0]"}))
+    procs = {
+        name: start_sweep(
+            "run", f"{name}.toml", "-o", f"{name}.zarr", "-q", cwd=folder,
+            log=folder / f"{name}.log",
+        )
+        for name in ("p", "q")
+    }  # fmt: skip
+    try:
+        rcs = {name: _wait(proc, 240) for name, proc in procs.items()}
+    finally:
+        for proc in procs.values():
+            if proc.poll() is None:
+                proc.kill()
+            proc.log.close()
+    return {"rcs": rcs, "out": {n: (folder / f"{n}.log").read_text() for n in procs}}
+
+
+@pytest.fixture(scope="module")
+def scenarios(work, tmp_path_factory):
+    """The three scenarios, started together on the first test that asks for them."""
+    folders = {n: tmp_path_factory.mktemp(n) for n in ("cancelled", "always", "two")}
+    with ThreadPoolExecutor(max_workers=3) as pool:
+        yield {
+            "cancelled": pool.submit(_cancelled, work, folders["cancelled"]),
+            "always": pool.submit(_always_cancelled, work, folders["always"]),
+            "two": pool.submit(_two_runs, folders["two"]),
+            "folders": folders,
+        }
+
+
+def test_the_only_job_cancelled_mid_run_is_replaced_and_the_run_finishes(work, scenarios):
+    """scancel of the run's only job once 6 chunks are saved: the run logs the end, submits a
+    replacement, and finishes in the same invocation (exit 0) with the local store."""
+    r = scenarios["cancelled"].result(timeout=600)
+    out, first = r["out"], r["first"]
+    assert r["rc"] == 0, out
+    assert f"job {first} ended (CANCELLED" in out, out
+    assert f"submitting a replacement for job {first} (1 of at most 5 without progress)" in out
+    assert len(_job_ids(out)) == 2, out
+    assert_store_equals(r["store"], _reference(work / "small.toml"))
+
+
+def test_jobs_cancelled_as_they_start_end_the_run_with_exit_1_and_the_resume_command(
+    work, scenarios
+):
+    """Every job of the run cancelled as soon as it runs: after cluster.max_resubmits = 2
+    replacements without progress the run ends (exit 1) within a bound, with one line naming
+    what happened and the command that resumes; that command then finishes the store."""
+    r = scenarios["always"].result(timeout=600)
+    out, store = r["out"], r["store"]
+    assert r["rc"] == 1, out
+    assert r["elapsed"] < 90, f"{r['elapsed']:.0f} s"  # 3 jobs, each a poll and a start
     assert len(_job_ids(out)) == 3, out
     failed = [x for x in out.splitlines() if x.startswith("sweep run: failed:")]
     assert len(failed) == 1, out
@@ -134,38 +183,25 @@ def test_jobs_cancelled_as_they_start_end_the_run_with_exit_1_and_the_resume_com
     assert resume, failed[0]
     assert resume[1].endswith(f"-o {store}"), failed[0]
 
-    r = sweep(*resume[1].split()[1:], "-q", cwd=tmp_path)  # the command it named
+    r = sweep(*resume[1].split()[1:], "-q", cwd=scenarios["folders"]["always"])  # as named
     assert r.returncode == 0, r.stdout + r.stderr
     assert_store_equals(store, _reference(work / "small.toml"))
 
 
-def test_two_runs_on_one_cluster_each_equal_the_local_computation(tmp_path):
+def test_two_runs_on_one_cluster_each_equal_the_local_computation(scenarios):
     """Two different stores submitted at once on the same Slurm, one one-core job each: each
     store equals, variable for variable, a local computation of its config (the cross-check
     of a Slurm run), and each job ended with its run."""
-    (tmp_path / "p.toml").write_text(slurm_config(cores=1, grid={"P0": "[-0.6, 0.3]"}))
-    (tmp_path / "q.toml").write_text(slurm_config(cores=1, grid={"E0": "[10.0, 30.0]"}))
-    procs = {
-        name: start_sweep(
-            "run", f"{name}.toml", "-o", f"{name}.zarr", "-q", cwd=tmp_path,
-            log=tmp_path / f"{name}.log",
-        )
-        for name in ("p", "q")
-    }  # fmt: skip
-    try:
-        for name, proc in procs.items():
-            assert _wait(proc, 240) == 0, (tmp_path / f"{name}.log").read_text()
-    finally:
-        for proc in procs.values():
-            if proc.poll() is None:
-                proc.kill()
-            proc.log.close()
-    jobs = [_job_ids((tmp_path / f"{n}.log").read_text()) for n in procs]
+    r = scenarios["two"].result(timeout=600)
+    folder = scenarios["folders"]["two"]
+    for name, rc in r["rcs"].items():
+        assert rc == 0, r["out"][name]
+    jobs = [_job_ids(r["out"][n]) for n in ("p", "q")]
     assert len(jobs[0]) == len(jobs[1]) == 1 and jobs[0] != jobs[1], jobs
     for job in (jobs[0][0], jobs[1][0]):
         assert _state(job) in ("CANCELLED", "COMPLETED", "COMPLETING"), "a job outlived its run"
-    for name in procs:
-        assert_store_equals(tmp_path / f"{name}.zarr", _reference(tmp_path / f"{name}.toml"))
+    for name in ("p", "q"):
+        assert_store_equals(folder / f"{name}.zarr", _reference(folder / f"{name}.toml"))
 
 
 def test_workers_retire_before_their_walltime_and_replacements_finish_the_store():

@@ -1,7 +1,7 @@
 """`sweep plot STORE [--x DIM --y DIM] [--sel DIM=VALUE ...] [--var NAME] [--facet DIM]
-[--no-compare] [--cost] [--title TEXT] [--dpi N] [-o FIG]`: basin maps and the control-cost
-view of a store; what a map averages over and the values --sel took are in its title and
-printed."""
+[--no-compare] [--cost] [--against STORE|DIM=VALUE] [--title TEXT] [--dpi N] [-o FIG]`: basin
+maps, the control-cost view and the difference map of two stores (or two values of a swept
+setting); what a map averages over and the values --sel took are in its title and printed."""
 
 from __future__ import annotations
 
@@ -48,6 +48,14 @@ def arguments(p: argparse.ArgumentParser) -> None:
         help="success rate against mean coil Joule energy of the successful points, per "
         "gain setting (i0, eta, ...); --sel narrows the other dimensions",
     )
+    p.add_argument(
+        "--against",
+        metavar="STORE|DIM=VALUE",
+        help="the difference map A - B of success (or success_prob) against another store on "
+        "the common grid, or against the value DIM=VALUE of a setting the store sweeps (pick "
+        "A's value with --sel DIM=...); the title names both sides and gives the paired 95 %% "
+        "interval, points lost and gained",
+    )
     p.add_argument("--title", help="a heading above the figure's own title")
     p.add_argument(
         "--dpi", type=float, default=120.0, help="resolution of a raster figure (default 120)"
@@ -73,11 +81,27 @@ def handle(args: argparse.Namespace) -> int:
         text = ds.attrs.get("config", "")
         config_from_dict(apply_overrides(tomllib.loads(text) if text else {}, args.overrides))
         print("note: --set has no effect on a computed store; the figure reads the store as is")
+    explicit_var = args.var
     if args.var is None:  # an uncertain sweep's store maps its success probability
         args.var = "success_prob" if "success_prob" in ds.data_vars else "success"
     store = Path(args.store)
     stem = store.name.removesuffix(".zarr")
-    if args.cost:
+    if args.against is not None:
+        from ..trust.against import comparisons
+        from ..views.against import difference_figure
+
+        for flag, given in (("cost", args.cost), ("facet", args.facet), ("var", explicit_var)):
+            if given:
+                raise ConfigError(
+                    f"--{flag}: --against draws the difference of success (or success_prob); "
+                    "drop one"
+                )
+        (comp,) = comparisons(args.store, args.against, args.sel, one=True)
+        tag = Path(args.against).name.removesuffix(".zarr").replace("=", "")
+        out = check_figure_path(args.out or store.with_name(f"{stem}.against-{tag}.png"), "-o")
+        fig = difference_figure(comp, x=args.x, y=args.y, title=args.title)
+        kind, notes = "difference map", []
+    elif args.cost:
         for flag in ("x", "y", "facet"):
             if getattr(args, flag):
                 raise ConfigError(

@@ -1,6 +1,8 @@
-"""`sweep status STORE [--verify] [--entropy [--box N]]`: progress, fingerprint, model and law,
-metric summaries; with --verify every done chunk of every variable read and checked (exit 1
-on damage); with --entropy the basin entropy of every slice."""
+"""`sweep status STORE [--verify] [--entropy [--box N]] [--against STORE|DIM=VALUE [--sel
+DIM=VALUE ...]]`: progress, fingerprint, model and law, metric summaries; with --verify every
+done chunk of every variable read and checked (exit 1 on damage); with --entropy the basin
+entropy of every slice; with --against the paired difference of success against another store
+or another value of a swept setting (sweep.trust.against)."""
 
 from __future__ import annotations
 
@@ -33,9 +35,32 @@ def arguments(p: argparse.ArgumentParser) -> None:
     p.add_argument(
         "--box", type=_box, default=5, help="cells per box and dimension for --entropy (5)"
     )
+    p.add_argument(
+        "--against",
+        metavar="STORE|DIM=VALUE",
+        help="paired difference of success (or success_prob) against another store on the "
+        "common grid, or against the value DIM=VALUE of a setting the store sweeps: shares, "
+        "A - B with its paired 95 %% interval, points lost and gained (docs/ROBUSTNESS.md)",
+    )
+    p.add_argument(
+        "--sel",
+        action="append",
+        default=[],
+        metavar="DIM=VALUE",
+        help="with --against: pick one value of a dimension (of either store; nearest)",
+    )
 
 
 def handle(args: argparse.Namespace) -> int:
+    if args.against is not None:
+        from ..trust.against import against_table, comparisons
+
+        print(against_table(comparisons(args.store, args.against, args.sel)), end="")
+        return 0
+    if args.sel:
+        from ..config import ConfigError
+
+        raise ConfigError(f"--sel {args.sel[0]!r}: sweep status takes --sel only with --against")
     if args.verify:
         from ..engine.repair import cli_verify
 

@@ -212,7 +212,10 @@ def _init_core(prog: Program, y0, inputs: Inputs, obs, currents) -> Carry:
     status = jnp.where(
         ~finite, Status.NONFINITE, jnp.where(~valid, Status.INVALID, jnp.where(singular, 3, 0))
     ).astype(jnp.int32)
-    reached = finite & valid & (s >= th.s_reach)
+    # the tie rule: reached iff s >= s_reach, at t = 0 from the exact initial share where the
+    # caller gives it (a grid's sign * P0), else from the state y0
+    s_init = s if inputs.s0 is None else inputs.s0
+    reached = finite & valid & (s_init >= th.s_reach)
     zero = jnp.zeros_like(E)
     # currents of a law that ignores the state (none, open loop) may be 0-d: widen to (B,)
     i1, i2 = i1 + zero, i2 + zero
@@ -344,9 +347,10 @@ def _init_real(prog: Program, y0, inputs: Inputs, loop: Loop) -> Carry:
     zero = jnp.zeros_like(obs[0])
     measured, back = (None,) * 4, (None, None)
     if rz.sensing:  # the estimator starts settled: true velocities, angles extrapolated back
+        T = dt if rz.daq_every is None else dt * rz.daq_every.astype(zero.dtype)
         phi1, phi2 = measure(y0[0], y0[2], rz, 0)
         v1, v2 = y0[1] + zero, y0[3] + zero
-        measured, back = (phi1, v1, phi2, v2), (phi1 - dt * v1, phi2 - dt * v2)
+        measured, back = (phi1, v1, phi2, v2), (phi1 - T * v1, phi2 - T * v2)
     view = _controller_view(model, y0, p, loop, obs, measured)
     u1, u2 = _command(prog.controller, p, g, pc, 0.0, view)
     u1, u2 = u1 + zero, u2 + zero
@@ -393,16 +397,30 @@ def _step_real(prog: Program, inputs: Inputs, n, c: Carry) -> Carry:
         y_new = rk_step(lambda t_, y_: rhs(t_, y_, p, *law_at(t_, y_)), t, core.y, dt, tableau, k1)
     obs = model.observe(y_new, p)  # the plant's own energy variables: the metrics'
     measured, back = (None,) * 4, (None, None)
-    if rz.sensing:
+    sample = None  # a DAQ instant (None: every step is one)
+    if rz.sensing and rz.daq_every is None:
         phi1, phi2 = measure(y_new[0], y_new[2], rz, n + 1)
         v1 = estimate(phi1, ctl.phi1, ctl.phi1_b, ctl.v1, rz, dt)
         v2 = estimate(phi2, ctl.phi2, ctl.phi2_b, ctl.v2, rz, dt)
         measured, back = (phi1, v1, phi2, v2), (ctl.phi1, ctl.phi2)
+    elif rz.sensing:  # samples every daq_every steps, numbered k = (n + 1) / daq_every
+        every = rz.daq_every
+        sample = jnp.remainder(n + 1, every) == 0
+        T = dt * every.astype(obs[0].dtype)
+        phi1, phi2 = measure(y_new[0], y_new[2], rz, (n + 1) // every)
+        v1 = estimate(phi1, ctl.phi1, ctl.phi1_b, ctl.v1, rz, T)
+        v2 = estimate(phi2, ctl.phi2, ctl.phi2_b, ctl.v2, rz, T)
+        new_ctl = (phi1, v1, phi2, v2, ctl.phi1, ctl.phi2)
+        old_ctl = (ctl.phi1, ctl.v1, ctl.phi2, ctl.v2, ctl.phi1_b, ctl.phi2_b)
+        phi1, v1, phi2, v2, b1, b2 = select(sample, new_ctl, old_ctl)
+        measured, back = (phi1, v1, phi2, v2), (b1, b2)
     view = _controller_view(model, y_new, p, c.loop, obs, measured)
     u1, u2 = _command(controller, p, g, pc, t + dt, view)
     if rz.sampled and rz.update_every is not None:
         due = jnp.remainder(n + 1, rz.update_every) == 0
         u1, u2 = jnp.where(due, u1, ctl.u1), jnp.where(due, u2, ctl.u2)
+    elif sample is not None:  # the law updates at every DAQ instant
+        u1, u2 = jnp.where(sample, u1, ctl.u1), jnp.where(sample, u2, ctl.u2)
     if rz.coil:
         i_left = i_right = coil
     elif rz.sampled:
@@ -434,9 +452,9 @@ def batch_tree(tree, B: int, dtype):
 
 def loop_inputs(model: Model, loop: Loop | None, B: int, dtype) -> Loop | None:
     """The Loop as the compiled loop takes it: the observer's rig 0-d or (B,) like the
-    parameters (``batch_tree``), the stages' floats (B,), update_every int32 and the noise
-    key uint32 0-d or (B,); None for the ideal loop (no observer rig, no stage on), which then
-    runs the ideal code path."""
+    parameters (``batch_tree``), the stages' floats (B,), update_every and daq_every int32
+    and the noise key uint32 0-d or (B,); None for the ideal loop (no observer rig, no stage
+    on), which then runs the ideal code path."""
     if loop is None or loop.ideal:
         return None
     realism = loop.realism or Realism()
@@ -459,10 +477,11 @@ def loop_inputs(model: Model, loop: Loop | None, B: int, dtype) -> Loop | None:
     # per RK stage), a negligible cost
     floats = jax.tree_util.tree_map(
         lambda v: jnp.broadcast_to(jnp.asarray(v, dtype), (B,)),
-        realism._replace(update_every=None, noise_key=None),
+        realism._replace(update_every=None, noise_key=None, daq_every=None),
     )
     every = None if realism.update_every is None else lanes(realism.update_every, jnp.int32)
+    daq = None if realism.daq_every is None else lanes(realism.daq_every, jnp.int32)
     key = None
     if realism.noise_key is not None:
         key = NoiseKey(*(lanes(k, jnp.uint32) for k in realism.noise_key))
-    return Loop(pc, floats._replace(update_every=every, noise_key=key))
+    return Loop(pc, floats._replace(update_every=every, noise_key=key, daq_every=daq))

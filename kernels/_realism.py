@@ -3,19 +3,26 @@
 ``Realism`` names the stages that are on; a field left None is off, and the integrator then
 computes exactly what the ideal loop computes. The stages, in signal order:
 
-- sensors (``encoder_step``, ``noise_std``): the controller measures the angles only, every
-  integration step (the DAQ rate 1/dt): phi_m = q round((phi + noise) / q), noise ~ N(0,
-  noise_std^2) drawn from Philox keyed by (seed, grid index, sample index, step). The
-  velocities it uses are estimated as a digital controller does: the three-point backward
-  difference (3 phi_n - 4 phi_(n-1) + phi_(n-2)) / (2 dt) of the measured angles (second
-  order: no half-step lag, exact for a quadratic), low-passed by a first-order filter of time
-  constant ``velocity_filter`` (backward Euler: v <- v + a (raw - v), a = dt / (tau + dt);
-  tau = 0: no filter). The estimator starts settled: the true velocities, and a history of
-  angles extrapolated back from them (as if it ran before the release).
+- sensors (``encoder_step``, ``noise_std``): the controller measures the angles only, at
+  the DAQ instants: every ``daq_every`` integration steps (None: every step), i.e. at the DAQ
+  period T = daq_every dt: phi_m = q round((phi + noise) / q), noise ~ N(0, noise_std^2)
+  drawn from Philox keyed by (seed, grid index, sample index, DAQ sample number k = t / T).
+  The velocities it uses are estimated as a digital controller does: the three-point
+  backward difference (3 phi_k - 4 phi_(k-1) + phi_(k-2)) / (2 T) of the measured angles
+  (second order: no half-sample lag, exact for a quadratic), low-passed by a first-order
+  filter of time constant ``velocity_filter`` (backward Euler: v <- v + a (raw - v), a = T /
+  (tau + T); tau = 0: no filter). Between DAQ instants the samples and the estimate are held.
+  The estimator starts settled at t = 0 (sample k = 0): the true velocities, and a history
+  of angles extrapolated back from them by T (as if it ran before the release). The sensor
+  model depends on T only: halving dt at a fixed T changes the numerics, not the samples'
+  instants or noise draws.
 - update (``update_every``): the law is evaluated every that many steps on the measured
   state and its output held in between (zero-order hold). A sensor stage without an update
-  period updates every step; without sensors or update period the law is evaluated on the
-  exact state at every RK stage (the ideal continuous controller).
+  period updates at every DAQ instant (with one, its period is a whole number of DAQ
+  periods); without sensors or update period the law is evaluated on the exact state at
+  every RK stage (the ideal continuous controller). The first command is the law's at t = 0
+  (on the sample k = 0 with a sensor stage), held up to the first update at t = update_every
+  dt (or the first DAQ instant).
 - limits: the driver's current limit is a runtime gain ``i_max`` of the controller
   (``Controller.currents`` clips at +-i_max); ``Controller.limit`` drops one the law cannot
   reach (at or above ``ControlLaw.peak``), so that a limit above the law's peak changes no
@@ -24,7 +31,7 @@ computes exactly what the ideal loop computes. The stages, in signal order:
 - coil (``coil_L``): first-order coil currents L di/dt = R (i_cmd - i) as two extra states,
   integrated with the plant's RK steps (explicit RK4: stable for dt < 2.8 L/R); the plant,
   the Joule heat and i_peak see the coil currents. The coil starts settled at its first
-  command.
+  command: i(0) = the law's command at t = 0.
 
 Every field is a float or an array broadcastable to the batch (0-d unless it varies per
 lane); which fields are None is static (part of the jitted structure). This module imports
@@ -43,7 +50,7 @@ __all__ = ["Realism"]
 
 class Realism(NamedTuple):
     """Realism(encoder_step=None, noise_std=None, velocity_filter=None, update_every=None,
-    coil_L=None, noise_key=None): the loop's imperfections; None: off.
+    coil_L=None, noise_key=None, daq_every=None): the loop's imperfections; None: off.
 
     Parameters
     ----------
@@ -59,6 +66,9 @@ class Realism(NamedTuple):
         Coil inductance, H: the coil currents become states (with the rig's R).
     noise_key : NoiseKey, optional
         What keys the noise draws of each lane.
+    daq_every : int or int array, optional
+        DAQ period of the sensor stage in integration steps (None: every step); the update
+        period is a whole number of it.
     """
 
     encoder_step: Any = None
@@ -67,6 +77,7 @@ class Realism(NamedTuple):
     update_every: Any = None
     coil_L: Any = None
     noise_key: NoiseKey | None = None
+    daq_every: Any = None
 
     @property
     def sensing(self) -> bool:
@@ -97,8 +108,8 @@ class Realism(NamedTuple):
 
 
 def measure(phi1, phi2, rz: Realism, step):
-    """measure(phi1, phi2, rz, step) -> the measured angles (rad) at integration step
-    ``step``: noise added (Philox, two normals per step and lane), then quantized."""
+    """measure(phi1, phi2, rz, step) -> the measured angles (rad) at DAQ sample number
+    ``step``: noise added (Philox, two normals per sample and lane), then quantized."""
     if rz.noise_std is not None:
         k = rz.noise_key
         c0 = jnp.asarray(step).astype(jnp.uint32)
@@ -114,10 +125,10 @@ def measure(phi1, phi2, rz: Realism, step):
     return phi1, phi2
 
 
-def estimate(phi_new, phi_old, phi_older, v_old, rz: Realism, dt: float):
+def estimate(phi_new, phi_old, phi_older, v_old, rz: Realism, dt):
     """estimate(phi_new, phi_old, phi_older, v_old, rz, dt) -> the velocity estimate (rad/s):
-    the three-point backward difference of the measured angles at t, t - dt, t - 2 dt,
-    low-passed with time constant velocity_filter."""
+    the three-point backward difference of the measured angles at t, t - dt, t - 2 dt (dt:
+    the DAQ period), low-passed with time constant velocity_filter."""
     raw = (3.0 * phi_new - 4.0 * phi_old + phi_older) * (0.5 / dt)
     a = dt / (rz.velocity_filter + dt)
     return v_old + a * (raw - v_old)

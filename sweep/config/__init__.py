@@ -40,6 +40,7 @@ from .sections import (
     model_kinds,
 )
 from .studies import (
+    DAQ_PERIOD,
     DEFAULT_SEED,
     ENCODER_STEP,
     MAX_SAMPLES,
@@ -47,6 +48,7 @@ from .studies import (
     RealismSection,
     Spread,
     UncertaintySection,
+    daq_period_of,
     describe_studies,
     has_realism,
     realism_of,
@@ -54,10 +56,12 @@ from .studies import (
     seed_of,
     study_dims,
 )
+from .thresholds import THRESHOLD_RTOL, threshold_warnings
 from .units import units_tex, units_text
 
 __all__ = [
     "COMPARED_KINDS",
+    "DAQ_PERIOD",
     "DEFAULT_LAW",
     "DEFAULT_SEED",
     "DIRECTIVE_PREFIX",
@@ -73,6 +77,7 @@ __all__ = [
     "REALISM_DIMS",
     "REFERENCE",
     "SCHEDULER_ADDRESS",
+    "THRESHOLD_RTOL",
     "VELOCITY_FILTER",
     "ClusterSection",
     "Config",
@@ -96,6 +101,7 @@ __all__ = [
     "closest",
     "config_from_dict",
     "core_dims",
+    "daq_period_of",
     "describe_studies",
     "dim_attrs",
     "effective_toml",
@@ -117,6 +123,7 @@ __all__ = [
     "seed_of",
     "spread_dims",
     "study_dims",
+    "threshold_warnings",
     "toml_text",
     "units_tex",
     "units_text",

@@ -49,9 +49,20 @@ NON_RESULT_KEYS: dict[str, tuple[str, ...] | None] = {
 }
 
 
+#: keys added after stores were made, whose unset value computes what those stores hold: left
+#: out of the fingerprint while unset, so every earlier store keeps its config_sha256
+LATER_KEYS = {"realism": ("daq_period",)}
+
+
 def result_settings(data: dict) -> dict:
-    """A config's model_dump without the NON_RESULT_KEYS (a new dict)."""
+    """A config's model_dump without the NON_RESULT_KEYS and the unset LATER_KEYS (a new
+    dict)."""
     out = {k: dict(v) if isinstance(v, dict) else v for k, v in data.items()}
+    for section, keys in LATER_KEYS.items():
+        if isinstance(out.get(section), dict):
+            for k in keys:
+                if out[section].get(k, 0) is None:
+                    out[section].pop(k)
     for section, keys in NON_RESULT_KEYS.items():
         if keys is None:
             out.pop(section, None)

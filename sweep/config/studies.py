@@ -6,7 +6,7 @@ import math
 from typing import Any, Literal
 
 import numpy as np
-from pydantic import field_validator, model_validator
+from pydantic import model_validator
 
 import kernels as K
 
@@ -17,8 +17,10 @@ from .sections import MULTIFIDELITY
 
 #: most rigs a grid point may draw (each is a lane of the batch)
 MAX_SAMPLES = 65536
-#: the rig's encoder (Sec. 2: HEDS-9040, 0.36 degree), when realism.encoder_step = true
+#: the rig's encoder (Sec. 2: HEDS-9040, 0.36 degree)
 ENCODER_STEP = 0.36
+#: the sensor's sampling period (the rig's DAQ rate, 1 kHz) when none is given, s
+DAQ_PERIOD = 1e-3
 #: time constant of the velocity estimator's low-pass when none is given, s
 VELOCITY_FILTER = 0.005
 #: the seed of the measurement noise when the config has no [uncertainty]
@@ -127,20 +129,21 @@ class UncertaintySection(StrictSection):
 class RealismSection(StrictSection):
     """[realism]: sensor and actuator imperfections, each off unless given (kernels._realism).
 
-    ``encoder_step`` (degree; true: the rig's 0.36) quantizes the measured angles;
-    ``noise_std`` (degree) adds seeded Gaussian noise to them; with either, the controller's
-    velocities are the three-point backward difference of the measured angles low-passed with
-    time constant ``velocity_filter`` (s, default 0.005); ``update_period`` (s, a whole
-    number of the model's steps) evaluates the law every period and holds it (zero-order
-    hold); ``i_max`` (A) limits the current; ``coil_dynamics`` adds L di/dt = R (i_cmd - i)
-    with the rig's L and R (Table 1: 22 mH, 10.9 ohm); ``v_max`` (V, with coil_dynamics)
-    limits the driver's voltage R i_cmd.
+    ``encoder_step`` (degree; the rig's is 0.36) quantizes the measured angles;
+    ``noise_std`` (degree) adds seeded Gaussian noise to them; with either, the angles are
+    sampled every ``daq_period`` (s, default 0.001, a whole number of the model's steps) and
+    the controller's velocities are the three-point backward difference of the samples
+    low-passed with time constant ``velocity_filter`` (s, default 0.005); ``update_period``
+    (s, a whole number of the model's steps, and of daq_period with a sensor) evaluates the
+    law every period and holds it (zero-order hold); ``i_max`` (A) limits the current;
+    ``coil_dynamics`` adds L di/dt = R (i_cmd - i) with the rig's L and R (Table 1: 22 mH,
+    10.9 ohm); ``v_max`` (V, with coil_dynamics) limits the driver's voltage R i_cmd.
     """
 
     encoder_step: float | None = key(
         None, gt=0, units="degree",
-        doc="quantization step of the measured angles (true: the rig's encoder, 0.36 degree); "
-        "full model only",
+        doc="quantization step of the measured angles (the rig's encoder: 0.36); full model "
+        "only",
     )  # fmt: skip
     velocity_filter: float | None = key(
         None, ge=0, units="s",
@@ -153,10 +156,18 @@ class RealismSection(StrictSection):
         doc="standard deviation of Gaussian noise on the measured angles, every step, seeded "
         "by uncertainty.seed (else 1); full model only",
     )  # fmt: skip
+    daq_period: float | None = key(
+        None, gt=0, units="s",
+        doc="sampling period of the sensor stage (encoder_step, noise_std): the angles are "
+        "measured, the velocities estimated and the law updated every daq_period, "
+        "independent of the integrator's step; a whole number of the model's steps; default "
+        "0.001 (1 kHz) with a sensor stage; full model only",
+    )  # fmt: skip
     update_period: float | None = key(
         None, gt=0, units="s",
         doc="control update period: the law is evaluated every period and its currents held "
-        "(zero-order hold); a whole number of the model's steps",
+        "(zero-order hold); a whole number of the model's steps (and of daq_period with a "
+        "sensor stage)",
     )  # fmt: skip
     i_max: float | None = key(
         None, gt=0, units="A", doc="current limit of the driver: each coil current within +-i_max"
@@ -171,16 +182,11 @@ class RealismSection(StrictSection):
         doc="supply voltage limit of the coil driver (|R i_cmd| <= v_max); with coil_dynamics",
     )  # fmt: skip
 
-    @field_validator("encoder_step", mode="before")
-    @classmethod
-    def _encoder_default(cls, v):
-        if isinstance(v, bool):
-            return ENCODER_STEP if v else None
-        return v
-
 
 #: realism keys (and grid dimensions) that need the full model's angles or time step
-_FULL_ONLY = ("encoder_step", "noise_std", "velocity_filter", "coil_dynamics", "v_max")
+_FULL_ONLY = (
+    "encoder_step", "noise_std", "velocity_filter", "daq_period", "coil_dynamics", "v_max"
+)  # fmt: skip
 _SPREAD_KINDS = ("rel", "abs")
 
 
@@ -278,6 +284,13 @@ def check_studies(cfg) -> None:
             f"realism.velocity_filter = {_shown(cfg, 'velocity_filter')} filters the velocity "
             "estimated from measured angles: it needs realism.encoder_step or realism.noise_std"
         )
+    if _is_on(cfg, "daq_period") and not sensing:
+        raise ValueError(
+            f"realism.daq_period = {_shown(cfg, 'daq_period')} is the sampling period of the "
+            "angle sensor: it needs realism.encoder_step or realism.noise_std"
+        )
+    if sensing:
+        _check_daq(cfg)
     if _is_on(cfg, "v_max") and not realism_of(cfg).coil_dynamics:
         raise ValueError(
             f"realism.v_max = {_shown(cfg, 'v_max')} limits the coil driver's voltage: it "
@@ -304,6 +317,44 @@ def check_studies(cfg) -> None:
     if realism_of(cfg).coil_dynamics:
         _check_coil(cfg)
     _check_spreads(cfg)
+
+
+def _nearest_multiples(v: float, dt: float) -> str:
+    k = max(1, math.floor(v / dt + 1e-9))
+    below, above = k * dt, (k + 1) * dt
+    return ", ".join(f"{x:.6g}" for x in sorted({below, above}) if x > 0)
+
+
+def daq_period_of(cfg) -> float:
+    """The sensor's sampling period, s: realism.daq_period, else DAQ_PERIOD."""
+    r = realism_of(cfg)
+    return DAQ_PERIOD if r.daq_period is None else float(r.daq_period)
+
+
+def _check_daq(cfg) -> None:
+    """The DAQ period is a whole number (>= 1) of the model's steps, and an update period a
+    whole number of DAQ periods (the law updates on a sample)."""
+    dt, step_key = cfg.model_dt, cfg.model_dt_key
+    T = daq_period_of(cfg)
+    given = realism_of(cfg).daq_period is not None
+    n = round(T / dt)
+    if n < 1 or abs(n * dt - T) > 1e-9 * max(1.0, T):
+        what = f"realism.daq_period = {T:g}" + ("" if given else " (the default)")
+        raise ValueError(
+            f"{what} must be a whole multiple (>= 1) of the {cfg.model.kind} model's step "
+            f"integrator.{step_key} = {dt:g}; nearest valid values: "
+            f"{_nearest_multiples(T, dt)} (or change integrator.{step_key})"
+        )
+    period = _values(cfg, "update_period")
+    for v in period if period is not None else ():
+        m = round(v / T)
+        if m < 1 or abs(m * T - v) > 1e-9 * max(1.0, v):
+            where = "grid" if "update_period" in cfg.grid.entries() else "realism"
+            raise ValueError(
+                f"{where}.update_period = {v:g} must be a whole multiple (>= 1) of the sensor's "
+                f"realism.daq_period = {T:g} (the law updates on a sample); nearest valid "
+                f"values: {_nearest_multiples(v, T)}"
+            )
 
 
 def _rig_values(cfg, name: str) -> np.ndarray:
@@ -424,6 +475,8 @@ def describe_studies(cfg) -> dict[str, str]:
         elif getattr(r, name) is not None:
             parts.append(f"{name} {getattr(r, name):g} {units}")
     if any(n in entries or getattr(r, n) is not None for n in ("encoder_step", "noise_std")):
+        if r.daq_period is not None:
+            parts.append(f"angles sampled every daq_period {r.daq_period:g} s")
         if "velocity_filter" not in entries and r.velocity_filter is None:
             parts.append(f"velocity_filter {VELOCITY_FILTER:g} s (default)")
         parts.append(

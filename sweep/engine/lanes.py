@@ -29,7 +29,7 @@ import numpy as np
 
 import kernels as K
 
-from ..config import VELOCITY_FILTER, Spread, realism_of, seed_of, study_dims
+from ..config import DAQ_PERIOD, VELOCITY_FILTER, Spread, realism_of, seed_of, study_dims
 from ..store import StoreVar
 
 # -- draws ------------------------------------------------------------------------------------
@@ -120,7 +120,8 @@ def realism_inputs(cfg, pts: dict[str, np.ndarray], index, sample, rig: K.RigPar
     """realism_inputs(cfg, pts, index, sample, rig) -> (kernels.Realism, i_max or None).
 
     Values from the grid where it sweeps them ((L,) per lane, from ``pts``), else from
-    [realism]: angles in rad, the update period in whole steps, the coil's L of the plant's
+    [realism]: angles in rad, the update period and the DAQ period in whole steps (the DAQ
+    period None where it is one step: the per-step sensor), the coil's L of the plant's
     ``rig``. ``i_max`` is the driver's current limit (A) the controller clips at:
     realism.i_max and, with coil dynamics, v_max / R (the plant's R); None: no limit.
     """
@@ -139,6 +140,9 @@ def realism_inputs(cfg, pts: dict[str, np.ndarray], index, sample, rig: K.RigPar
     filt = val("velocity_filter")
     if sensing and filt is None:
         filt = np.float64(VELOCITY_FILTER)
+    # the DAQ period in whole steps (checked by sweep.config); one step: the per-step path
+    daq = np.float64(DAQ_PERIOD if r.daq_period is None else r.daq_period)
+    daq_every = int(np.rint(daq / dt)) if sensing else 1
     key = None
     if noise is not None:
         k0, k1 = K.seed_words(seed_of(cfg))
@@ -150,6 +154,7 @@ def realism_inputs(cfg, pts: dict[str, np.ndarray], index, sample, rig: K.RigPar
         update_every=None if period is None else np.rint(period / dt).astype(np.int32),
         coil_L=rig.L if r.coil_dynamics else None,
         noise_key=key,
+        daq_every=None if daq_every == 1 else np.int32(daq_every),
     )
     i_max, v_max = val("i_max"), val("v_max")
     if v_max is not None:  # the driver applies V = R i_cmd within +-v_max

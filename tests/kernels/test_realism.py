@@ -75,7 +75,7 @@ def test_every_realism_switch_off_is_the_ideal_loop_exactly(kind):
     model = {"kind": kind}
     ideal = _run(model=model)
     _same(_run({}, model=model), ideal)
-    _same(_run({"coil_dynamics": False, "encoder_step": False}, model=model), ideal)
+    _same(_run({"coil_dynamics": False}, model=model), ideal)
     cfg = _cfg({}, model=model)
     assert cfg.to_toml().count("[realism]") == 1
 
@@ -289,7 +289,7 @@ def test_cli_refuses_encoder_on_the_averaged_model_with_exit_2_and_writes_nothin
     from tests._cli import tree
 
     (tmp_path / "bad.toml").write_text(
-        '[model]\nkind = "averaged"\n[realism]\nencoder_step = true\n'
+        '[model]\nkind = "averaged"\n[realism]\nencoder_step = 0.36\n'
     )
     before = tree(tmp_path)
     r = run_sweep("run", "bad.toml", "-o", "out/bad.zarr", cwd=tmp_path)

@@ -222,13 +222,17 @@ def integrate_metrics(
     g = controller.limit(controller.gains_of(inputs.gains))
     g = batch_tree(g, n_points, dtype)
     th = batch_tree(inputs.thresholds or Thresholds(), n_points, dtype)
-    lanes = Inputs(p, g, th)
+    s0 = None
+    if inputs.s0 is not None:
+        s0 = jnp.broadcast_to(jnp.asarray(inputs.s0, dtype), (n_points,))
+    lanes = Inputs(p, g, th, s0)
     if B > n_points:
         pad = np.zeros(B - n_points, dtype=int)  # copies of trajectory 0, dropped at the end
         sel = np.concatenate([np.arange(n_points), pad])
         y0, lanes, lp = _take_lanes((y0, lanes, lp), sel)
     prog = spec.program
     carry = _init(prog, y0, lanes, jnp.int32(n_points), lp)
+    lanes = lanes._replace(s0=None)  # read at t = 0 only: the steps' programs do not take it
     if not schedule.early_exit:
         return _finish(_advance_all(prog, n_steps, lanes, carry), records, n_points)
 

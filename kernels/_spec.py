@@ -224,11 +224,17 @@ class Inputs(NamedTuple):
         ``i_max`` (A) is the driver's current limit.
     thresholds : Thresholds, optional
         Default ``Thresholds()``; unused by a saved trajectory, which runs to t_end.
+    s0 : float or array, optional
+        The exact share s = sign P at t = 0 where the caller knows it (a grid's sign * P0,
+        when the plant's own rig maps the initial state); the verdict at t = 0 (reached iff
+        s >= s_reach) reads it instead of the s that the rounded state y0 gives. None: from
+        y0.
     """
 
     params: ModelParams
     gains: Mapping[str, ArrayLike] | None = None
     thresholds: Thresholds | None = None
+    s0: ArrayLike | None = None
 
 
 class Loop(NamedTuple):

@@ -227,8 +227,10 @@ def evaluate_points(
     if sampled and cfg.uncertainty.controller == "nominal":
         observer = model_params(nominal)
     E0, P0, D0 = pts_j["E0"], pts_j["P0"], pts_j["Delta0"]
-    if observer is None:
+    s0 = None  # the exact initial share (sweep.config.thresholds: the tie rule at t = 0)
+    if observer is None:  # the plant's own rig maps (E0, P0, Delta0): its P(0) is P0
         y0 = prob.model.from_epd(E0, P0, D0, params)
+        s0 = prob.controller.sign * pts["P0"]
     else:
         y0 = prob.model.from_epd_by(E0, P0, D0, params, observer)
     g = gains(cfg, pts_j, prob.controller.law)
@@ -241,7 +243,7 @@ def evaluate_points(
     out = K.integrate_metrics(
         prob.spec,
         jnp.asarray(y0, prob.dtype),
-        K.Inputs(params, g, thresholds(cfg)),
+        K.Inputs(params, g, thresholds(cfg), s0),
         schedule=K.Schedule(**kw),
         loop=K.Loop(observer, realism),
     )

@@ -36,7 +36,7 @@ from typing import Any
 
 import numpy as np
 
-from ..config import Config
+from ..config import Config, threshold_warnings
 from ..store import (
     DONE,
     Grid,
@@ -246,6 +246,8 @@ def run_sweep(
     check_workers(workers, local)
     check_grid_given(cfg)
     check_store_location(store)
+    for line in threshold_warnings(cfg):  # grid rows whose verdict at t = 0 is a tie
+        print(line, file=sys.stderr)
     grid = Grid.from_config(cfg, layout_workers(cfg, workers, local, client))
     info = inspect_store(store)
     note = ""

@@ -145,10 +145,12 @@ def _setup(cfg: Config):
 
 
 def _metrics(cfg: Config, prob: Problem, params, g, y0, realism) -> dict[str, np.ndarray]:
+    s = cfg.simulate  # the tie rule at t = 0 reads the exact P0 of an (E0, P0, Delta0) start
+    s0 = None if s.uses_angles else np.array([prob.controller.sign * s.P0])
     return K.integrate_metrics(
         prob.spec,
         y0[:, None],
-        K.Inputs(params, g, thresholds(cfg)),
+        K.Inputs(params, g, thresholds(cfg), s0),
         schedule=K.Schedule(early_exit=cfg.integrator.early_exit),
         loop=K.Loop(realism=realism),
     )

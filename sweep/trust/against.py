@@ -138,10 +138,11 @@ def _parse_sel_any(items: list[str], stores: list) -> dict[str, float]:
 
 
 def _study(ds) -> str:
+    """What a store's study is: the model, its uncertainty and realism (or the nominal rig
+    and the ideal controller)."""
     parts = [f"{ds.attrs.get('model', '?')} model"]
-    for key in ("uncertainty", "realism"):
-        if ds.attrs.get(key):
-            parts.append(f"{key}: {ds.attrs[key]}")
+    for key, off in (("uncertainty", "nominal rig"), ("realism", "ideal controller")):
+        parts.append(f"{key}: {ds.attrs[key]}" if ds.attrs.get(key) else off)
     return "; ".join(parts)
 
 
@@ -199,6 +200,8 @@ def _check_settings(a, fa, b, fb, name_a: str, name_b: str) -> None:
 
 
 def _side(ds, name: str, fixed: dict[str, float], study: str) -> Side:
+    for d, v in fixed.items():  # a swept setting held at one value says which
+        study = study.replace(f"{d} swept ", f"{d} = {_num(v)} ")
     return Side(name, _var(ds), _samples(ds), _values(ds), dict(fixed), study)
 
 

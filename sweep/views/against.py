@@ -11,12 +11,12 @@ import textwrap
 
 import numpy as np
 
-from ..config import ConfigError
+from ..config import ConfigError, units_text
 
 __all__ = ["difference_figure"]
 
 #: characters per title line
-TITLE_WIDTH = 90
+TITLE_WIDTH = 100
 
 
 def _axes(dims: list[str], x: str | None, y: str | None) -> tuple[str, str | None]:
@@ -37,8 +37,16 @@ def _axes(dims: list[str], x: str | None, y: str | None) -> tuple[str, str | Non
 
 
 def _axis_label(values, d: str) -> str:
-    units = values[d].attrs.get("units", "")
-    return f"{d} [{units}]" if units and units != "1" else d
+    units = units_text(values[d].attrs.get("units", ""))
+    return f"{d} [{units}]" if units else d
+
+
+def _ticks(ax, axis: str, values: np.ndarray) -> None:
+    """Ticks at the grid's own values when there are few (each cell labelled)."""
+    if values.size <= 12:
+        (ax.set_xticks if axis == "x" else ax.set_yticks)(values)
+        labels = [f"{v:.3g}" for v in values]
+        (ax.set_xticklabels if axis == "x" else ax.set_yticklabels)(labels)
 
 
 def _pts(v: float) -> str:
@@ -76,7 +84,9 @@ def difference_figure(comp, *, x: str | None = None, y: str | None = None, title
         bar = fig.colorbar(mesh, ax=ax)
         bar.set_label("A - B (+1: A succeeds, B does not)")
         ax.set_ylabel(_axis_label(a.values, y))
+        _ticks(ax, "y", ys)
     ax.set_xlabel(_axis_label(a.values, x))
+    _ticks(ax, "x", xs)
     lines = [
         f"A - B: {a.var} of {a.label()} minus {b.var} of {b.label()}",
         f"A: {a.study}",

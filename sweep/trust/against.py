@@ -80,7 +80,12 @@ def _samples(ds) -> int:
     return int(ds.attrs.get("samples", 1)) if "success_prob" in ds.data_vars else 1
 
 
-def _values(ds):
+def _values(ds, name: str = "store"):
+    if _var(ds) not in ds.data_vars:
+        raise ConfigError(
+            f"--against: {name} has neither success nor success_prob (variables: "
+            f"{', '.join(list(ds.data_vars)[:6])}); compare the stores of sweep run"
+        )
     v = ds[_var(ds)].astype("float64")
     return v.where(ds["done"] == 1)
 
@@ -202,7 +207,7 @@ def _check_settings(a, fa, b, fb, name_a: str, name_b: str) -> None:
 def _side(ds, name: str, fixed: dict[str, float], study: str) -> Side:
     for d, v in fixed.items():  # a swept setting held at one value says which
         study = study.replace(f"{d} swept ", f"{d} = {_num(v)} ")
-    return Side(name, _var(ds), _samples(ds), _values(ds), dict(fixed), study)
+    return Side(name, _var(ds), _samples(ds), _values(ds, name), dict(fixed), study)
 
 
 def _compare(a: Side, b: Side) -> Comparison:

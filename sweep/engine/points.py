@@ -28,6 +28,9 @@ from .records import Records, pack, unpack
 
 #: narrowest padded batch: small batches are padded to the next power of two at or above it
 MIN_PAD = 64
+#: the key of a points dict that carries each point's draw index (``lanes.draw_index``: what
+#: keys its [realism] noise), not a dimension
+DRAW_INDEX = "_draw_index"
 
 
 def pad_width(n: int, batch: int) -> int:
@@ -62,12 +65,16 @@ def evaluate_batch(
     from .batch import evaluate_points  # JAX: on the worker only
 
     n = len(points["E0"])
+    points = dict(points)
+    index = points.pop(DRAW_INDEX, None)
+    if index is not None:
+        index = np.concatenate([index, np.repeat(index[-1:], width - n)]).astype(np.uint32)
     pts = {}
     for k, v in points.items():
         v = np.asarray(v, np.float64)
         pad = np.full(width - n, np.nan if k == "E0" else v[-1])
         pts[k] = np.concatenate([v, pad])
-    out = evaluate_points(cfg, pts, records=unpack(records))
+    out = evaluate_points(cfg, pts, records=unpack(records), index=index)
     return {k: np.asarray(v)[:n] for k, v in out.items()}
 
 
@@ -197,11 +204,17 @@ def worker_client(
 
 
 def evaluate_on_workers(
-    client, cfg: Config, points: dict[str, np.ndarray], batch: int, records: Records | None = None
+    client,
+    cfg: Config,
+    points: dict[str, np.ndarray],
+    batch: int,
+    records: Records | None = None,
+    index: np.ndarray | None = None,
 ) -> dict[str, np.ndarray]:
-    """evaluate_on_workers(client, cfg, points, batch, records=None) -> the metrics of every
-    point, (n,) arrays in the order of ``points``, computed in dense batches on the
-    client's workers (retried as chunks are).
+    """evaluate_on_workers(client, cfg, points, batch, records=None, index=None) -> the
+    metrics of every point, (n,) arrays in the order of ``points``, computed in dense batches
+    on the client's workers (retried as chunks are); ``index``: each point's draw index in
+    its store (what keys its [realism] noise; default 0..n-1).
 
     Raises
     ------
@@ -210,6 +223,8 @@ def evaluate_on_workers(
     """
     records = records or Records.from_config(cfg)
     n = len(points["E0"])
+    if index is not None:
+        points = {**points, DRAW_INDEX: np.asarray(index, np.uint32)}
     out: dict[str, np.ndarray] = {}
     b = Batcher(client, cfg, records, batch)
     b.submit(points, np.arange(n))

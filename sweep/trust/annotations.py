@@ -26,7 +26,7 @@ from typing import Any
 
 import numpy as np
 
-from ..config import ConfigError, config_from_dict, study_dims
+from ..config import REALISM_DIMS, ConfigError, config_from_dict, study_dims
 from ..engine.status import register_status_section
 from ..store import inspect_store
 from .basins import boundary_mask, initial_state_axes, percent, periodic_dims, share
@@ -53,15 +53,18 @@ def open_sweep_store(store: str | Path):
     return info, cfg, open_group(store)
 
 
-def require_nominal(cfg, what: str, store: str | Path | None = None) -> None:
-    """require_nominal(cfg, what, store=None) -> None if ``cfg`` is a nominal sweep of the
-    ideal loop; ConfigError naming the key otherwise: ``what`` (`sweep certify`, `sweep
-    refine`, `sweep compare`) recomputes single points of one rig and reads 0/1 labels, while
-    an [uncertainty] store holds success probabilities and [realism] noise is keyed by the
-    grid index."""
+def require_nominal(cfg, what: str, store: str | Path | None = None, realism: bool = False) -> None:
+    """require_nominal(cfg, what, store=None, realism=False) -> None if ``cfg`` is a nominal
+    sweep of the ideal loop (``realism``: or of the nominal rig with [realism], whose points
+    the caller recomputes with their grid index keying the noise); ConfigError naming the key
+    otherwise: ``what`` (`sweep certify`, `sweep refine`, `sweep compare`) recomputes single
+    points of one rig and reads 0/1 labels, while an [uncertainty] store holds success
+    probabilities and [realism] noise is keyed by the grid index."""
 
+    allowed = set(REALISM_DIMS) if realism else set()
     keys = [k for k in ("uncertainty", "realism") if getattr(cfg, k) is not None]
-    keys += [f"grid.{d}" for d in study_dims() if d in cfg.grid.entries()]
+    keys = [k for k in keys if not (realism and k == "realism")]
+    keys += [f"grid.{d}" for d in study_dims() if d in cfg.grid.entries() and d not in allowed]
     if keys:
         where = f"store {str(store)!r}" if store is not None else "the config"
         raise ConfigError(

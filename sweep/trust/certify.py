@@ -25,7 +25,7 @@ import numpy as np
 
 import kernels as K
 
-from ..config import MULTIFIDELITY, Config, ConfigError
+from ..config import MULTIFIDELITY, Config, ConfigError, study_dims
 from .basins import percent, share
 
 #: the checks: name -> (what is halved, how the config key is found)
@@ -95,6 +95,17 @@ def _select(done: np.ndarray, fraction: float | None, seed: int) -> np.ndarray:
     return np.sort(rng.choice(idx, size=k, replace=False))
 
 
+def _draw_index(dims, shape, coords_idx) -> np.ndarray:
+    """The draw index of each point (``sweep.engine.lanes.draw_index``: the flat C-order index
+    over the grid's dimensions other than the study dimensions), which keys its noise."""
+    study = set(study_dims())
+    keep = [i for i, d in enumerate(dims) if d not in study]
+    if not keep:
+        return np.zeros(coords_idx[0].size, np.uint32)
+    flat = np.ravel_multi_index([coords_idx[i] for i in keep], tuple(shape[i] for i in keep))
+    return flat.astype(np.uint32)
+
+
 def _variants(cfg: Config, kind: str) -> dict[str, Config]:
     """The two recomputation configs of a model kind: its step halved (the [integrator] key
     its record names) and friction_eps halved."""
@@ -153,7 +164,9 @@ def run_certify(
     info, cfg, g = open_sweep_store(store)
     if info.attrs.get("product") == "compare":
         raise ConfigError(f"store {str(store)!r} is a `sweep compare` store; certify a sweep")
-    require_nominal(cfg, "sweep certify", store)
+    # [realism] on the nominal rig too: its sensor runs at realism.daq_period whatever the
+    # step, and each point's noise is keyed by its grid index, so dt/2 changes the numerics only
+    require_nominal(cfg, "sweep certify", store, realism=True)
     dims = info.dims
     coords = {d: np.asarray(g[d][...]) for d in dims}
     grid = Grid(coords, info.chunks)
@@ -176,6 +189,7 @@ def run_certify(
             kinds = {cfg.model.kind: np.ones(idx.size, bool)}
         coords_idx = np.unravel_index(idx, success.shape)
         points = {d: coords[d][c] for d, c in zip(dims, coords_idx, strict=True)}
+        draw = _draw_index(dims, success.shape, coords_idx)
         new_success = {c: np.empty(idx.size, np.uint8) for c in CHECKS}
         new_t = {c: np.empty(idx.size) for c in CHECKS}
         steps: dict[str, str] = {}
@@ -192,7 +206,7 @@ def run_certify(
                         else f"friction_eps = {vcfg.model.friction_eps:g} rad/s"
                     )
                     part = {d: v[sel] for d, v in points.items()}
-                    out = evaluate_on_workers(client, vcfg, part, batch, records)
+                    out = evaluate_on_workers(client, vcfg, part, batch, records, draw[sel])
                     new_success[check][sel] = out["success"]
                     new_t[check][sel] = out["t_reach"]
         orig = success.reshape(-1)[idx]

@@ -36,12 +36,13 @@ def _cfg(grid=None, extra=""):
 
 @pytest.fixture(scope="module")
 def stores(tmp_path_factory, client):
-    """B: the nominal continuous controller; A: the same grid with update_period 0.001 and
-    0.2 s; U: 4 sampled rigs per point (a robustness store); C: another P0 and s_reach."""
+    """B: the nominal continuous controller; A: the same grid with angle noise and
+    update_period 0.001 and 0.2 s; U: 4 sampled rigs per point (a robustness store); C:
+    another P0 and s_reach."""
     work = tmp_path_factory.mktemp("against")
     cfgs = {
         "B": _cfg(),
-        "A": _cfg({"update_period": "[0.001, 0.2]"}),
+        "A": _cfg({"update_period": "[0.001, 0.2]"}, extra="\n[realism]\nnoise_std = 1.0\n"),
         "U": _cfg(
             extra="\n[uncertainty]\nsamples = 4\nseed = 1\n[uncertainty.params]\n"
             'ke = {dist = "normal", rel = 0.2}\n'
@@ -149,3 +150,34 @@ def test_run_warns_about_grid_rows_on_the_reach_threshold(stores):
         want = f"warning: grid.P0 = -0.9 (1 of 3 rows, {per_row} points each)"
         assert want in err[name] and "success.s_reach = 0.9" in err[name], err[name]
     assert "s_reach" not in err["C"]  # s_reach = 0.8: no row on it
+
+
+def test_certify_of_a_realism_store_recomputes_each_point_with_its_own_noise_at_dt_2(
+    stores, client
+):
+    """`sweep certify` of a [realism] store: dt/2 with the sensor still at daq_period = 1 ms
+    and each point's noise keyed by its grid index, so what it recomputes is the store's own
+    points at dt/2: the same labels as evaluating them directly (index = lanes.draw_index)."""
+    from sweep.engine.batch import evaluate_points
+    from sweep.engine.lanes import draw_index
+    from sweep.store import Grid
+    from sweep.trust.certify import run_certify
+
+    work, _ = stores
+    report = run_certify(work / "A.zarr", client=client)
+    cfg = config_from_dict(tomllib.loads(open_store(work / "A.zarr").attrs["config"]))
+    half = cfg.with_model("full", **{"integrator.dt": 5e-4})
+    grid = Grid.from_config(cfg, 1)
+    direct, other_keys = np.empty(grid.shape, np.uint8), np.empty(grid.shape, np.uint8)
+    for c in range(grid.n_chunks):  # each chunk's points in C order, keyed as the run keyed them
+        region = grid.region(c)
+        shape = tuple(r.stop - r.start for r in region)
+        out = evaluate_points(half, grid.points(c), index=draw_index(grid, c))["success"]
+        direct[region] = out.reshape(shape)
+        other_keys[region] = evaluate_points(half, grid.points(c))["success"].reshape(shape)
+    assert np.any(other_keys != direct)  # the noise decides labels: the keys matter
+    stored = _success(open_store(work / "A.zarr")).astype(np.uint8)
+    flipped = np.zeros(stored.size, bool)
+    flipped[report.index] = report.flipped["dt/2"]
+    assert report.checked == stored.size == 48
+    np.testing.assert_array_equal(flipped, direct.reshape(-1) != stored)

@@ -246,8 +246,6 @@ def run_sweep(
     check_workers(workers, local)
     check_grid_given(cfg)
     check_store_location(store)
-    for line in threshold_warnings(cfg):  # grid rows whose verdict at t = 0 is a tie
-        print(line, file=sys.stderr)
     grid = Grid.from_config(cfg, layout_workers(cfg, workers, local, client))
     info = inspect_store(store)
     note = ""
@@ -263,6 +261,8 @@ def run_sweep(
         check_layout(info, grid, names)  # same config, other layout or metrics
     resuming = info.kind == "sweep" and not overwrite
     check_size(cfg, grid, yes or resuming, records, layout)
+    for line in threshold_warnings(cfg):  # grid rows whose verdict at t = 0 is a tie
+        print(line, file=sys.stderr)  # after every check: a refused run prints one line
     remove_stale_temps(store)
 
     report = RunReport(store, grid.n_chunks, grid.size, note=note, command=product.command)

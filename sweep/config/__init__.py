@@ -44,6 +44,7 @@ from .sections import (
 from .shock import NORMS as SHOCK_NORMS
 from .shock import ShockSection
 from .studies import (
+    DAQ_PERIOD,
     DEFAULT_SEED,
     ENCODER_STEP,
     MAX_SAMPLES,
@@ -51,6 +52,7 @@ from .studies import (
     RealismSection,
     Spread,
     UncertaintySection,
+    daq_period_of,
     describe_studies,
     has_realism,
     realism_of,
@@ -58,10 +60,12 @@ from .studies import (
     seed_of,
     study_dims,
 )
+from .thresholds import THRESHOLD_RTOL, threshold_warnings
 from .units import units_tex, units_text
 
 __all__ = [
     "COMPARED_KINDS",
+    "DAQ_PERIOD",
     "DEFAULT_LAW",
     "DEFAULT_SEED",
     "DIRECTIVE_PREFIX",
@@ -79,6 +83,7 @@ __all__ = [
     "REFERENCE",
     "SCHEDULER_ADDRESS",
     "SHOCK_NORMS",
+    "THRESHOLD_RTOL",
     "TYPICAL",
     "VELOCITY_FILTER",
     "ClusterSection",
@@ -106,6 +111,7 @@ __all__ = [
     "closest",
     "config_from_dict",
     "core_dims",
+    "daq_period_of",
     "describe_studies",
     "dim_attrs",
     "effective_toml",
@@ -128,6 +134,7 @@ __all__ = [
     "seed_of",
     "spread_dims",
     "study_dims",
+    "threshold_warnings",
     "toml_text",
     "typical_keys",
     "units_tex",

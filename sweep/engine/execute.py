@@ -36,7 +36,7 @@ from typing import Any
 
 import numpy as np
 
-from ..config import Config
+from ..config import Config, threshold_warnings
 from ..store import (
     DONE,
     Grid,
@@ -263,6 +263,8 @@ def run_sweep(
         check_layout(info, grid, names)  # same config, other layout or metrics
     resuming = info.kind == "sweep" and not overwrite
     check_size(cfg, grid, yes or resuming, records, layout)
+    for line in threshold_warnings(cfg):  # grid rows whose verdict at t = 0 is a tie
+        print(line, file=sys.stderr)  # after every check: a refused run prints one line
     remove_stale_temps(store)
 
     report = RunReport(store, grid.n_chunks, grid.size, note=note, command=product.command)

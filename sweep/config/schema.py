@@ -55,12 +55,18 @@ NON_RESULT_KEYS: dict[str, tuple[str, ...] | None] = {
 #: keys added after stores were made, whose unset value computes what those stores hold: left
 #: out of the fingerprint while unset, so every earlier store keeps its config_sha256
 LATER_KEYS = {"realism": ("daq_period",)}
+#: sections added after stores were made, left out of the fingerprint while absent (the same
+#: rule for whole sections)
+LATER_SECTIONS = ("sampling", "shock")
 
 
 def result_settings(data: dict) -> dict:
-    """A config's model_dump without the NON_RESULT_KEYS and the unset LATER_KEYS (a new
-    dict)."""
+    """A config's model_dump without the NON_RESULT_KEYS, the unset LATER_KEYS and the absent
+    LATER_SECTIONS (a new dict)."""
     out = {k: dict(v) if isinstance(v, dict) else v for k, v in data.items()}
+    for section in LATER_SECTIONS:
+        if out.get(section, 0) is None:
+            out.pop(section)
     for section, keys in LATER_KEYS.items():
         if isinstance(out.get(section), dict):
             for k in keys:

@@ -103,6 +103,8 @@ def batch_client(cfg: Config, stack):
     opts = jobqueue_options(c)
     if c.log_directory:
         opts["log_directory"] = c.log_directory
+    # the scheduler's dashboard on a free port, as a local run's: runs side by side never clash
+    opts["scheduler_options"] = {"dashboard_address": ":0"}
     cluster = stack.enter_context(cluster_cls(silence_logs=logging.ERROR, **opts))
     cluster.scale(jobs=c.jobs)
     client = stack.enter_context(Client(cluster))

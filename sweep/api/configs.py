@@ -3,6 +3,7 @@ CLI's ``--set`` keys as keyword overrides (``grid__E0=[...]``) or a ``set={...}`
 
 from __future__ import annotations
 
+import copy
 import json
 import os
 import tomllib
@@ -12,7 +13,7 @@ from typing import Any
 
 import numpy as np
 
-from ..config import Config, ConfigError, config_from_dict, read_config_data
+from ..config import Config, ConfigError, config_from_dict, read_config_data, set_key
 
 #: the name recorded in a store's history for a config that is no file
 PYTHON_NAME = "<python>"
@@ -77,18 +78,12 @@ def apply_items(data: dict, items: list) -> dict:
     ConfigError
         An empty key or a path through a value that is not a table.
     """
-    data = json.loads(json.dumps(data))
+    data = copy.deepcopy(data)  # TOML data: tables, lists, scalars, dates and times
     for key, value in items:
         path = [p for p in key.split(".") if p]
         if not path:
             raise ConfigError(f"override {key!r}: the key is empty; e.g. grid__E0=[8, 16]")
-        node = data
-        for part in path[:-1]:
-            nxt = node.setdefault(part, {})
-            if not isinstance(nxt, dict):
-                raise ConfigError(f"override {key!r}: {part} is a value, not a table")
-            node = nxt
-        node[path[-1]] = value
+        set_key(data, path, value, f"override {key!r}")
     return data
 
 

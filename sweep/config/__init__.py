@@ -21,7 +21,7 @@ from .dims import (
 from .errors import REFERENCE, ConfigError, closest, toml_text, with_reference
 from .fields import RANGE_KEYS, StrictSection, field_rule, is_range_table, key
 from .grid import GridSection, RangeSpec, check_grid_entry, grid_values
-from .loading import apply_overrides, load_config, parse_override, read_config_data
+from .loading import apply_overrides, load_config, parse_override, read_config_data, set_key
 from .plausible import NEGATIVE_SHARE, TYPICAL, Typical, plausibility_warnings, typical_keys
 from .reference import effective_toml, reference_markdown
 from .sampling import SamplingSection
@@ -132,6 +132,7 @@ __all__ = [
     "result_settings",
     "samples_of",
     "seed_of",
+    "set_key",
     "spread_dims",
     "study_dims",
     "threshold_warnings",

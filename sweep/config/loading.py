@@ -51,14 +51,26 @@ def apply_overrides(data: dict, overrides: list[str]) -> dict:
     data = copy.deepcopy(data)  # TOML data: tables, lists, scalars, dates and times
     for item in overrides:
         path, value = parse_override(item)
-        node = data
-        for part in path[:-1]:
-            nxt = node.setdefault(part, {})
-            if not isinstance(nxt, dict):
-                raise ConfigError(f"--set {item!r}: {part} is a value, not a table")
-            node = nxt
-        node[path[-1]] = value
+        set_key(data, path, value, f"--set {item!r}")
     return data
+
+
+def set_key(data: dict, path: list[str], value: Any, what: str) -> None:
+    """data[path[0]]...[path[-1]] = value in place, making the tables on the way (one
+    override: ``--set`` or a keyword of ``sweep.run``).
+
+    Raises
+    ------
+    ConfigError
+        A path through a value that is not a table; the message starts with ``what``.
+    """
+    node = data
+    for part in path[:-1]:
+        nxt = node.setdefault(part, {})
+        if not isinstance(nxt, dict):
+            raise ConfigError(f"{what}: {part} is a value, not a table")
+        node = nxt
+    node[path[-1]] = value
 
 
 def load_config(path: str | Path, overrides: list[str] | None = None) -> Config:

@@ -1,20 +1,23 @@
-"""Multi-fidelity sweep against the full model on one grid: wall time and `success` agreement.
+"""Multi-fidelity sweeps (coarse and averaged screens) against the full model on one grid:
+wall time and `success` agreement.
 
     python benchmarks/bench_multifidelity.py                  # the grid of configs/default.toml
     python benchmarks/bench_multifidelity.py --quick          # a 480-point grid, t_end = 6 s
     python benchmarks/bench_multifidelity.py CONFIG --set grid.i0=0.35
 
-SPEC section 7: the multi-fidelity sweep gives the full model's `success` on at least 99.5 %
-of the points at no more than a third of the full model's wall time. Both are `sweep run`
-end to end (2 local workers, store writes included) in child processes of this one run, each
-cold (the workers' compilation cache in a fresh directory) and then warm (the same command
-again on that cache), alternating models so that drift of the machine hits both alike.
+SPEC section 7: the multi-fidelity sweep with the coarse screen gives the dt = 1 ms full map's
+`success` on at least 99.5 % of the points at no more than a third of its wall time warm (0.4
+cold), and is no worse than that map against a dt = 0.5 ms map by more than 0.1 point. Every
+row is `sweep run` end to end (2 local workers, store writes included) in child processes of
+this one run, each cold (the workers' compilation cache in a fresh directory) and then warm
+(the same command again on that cache), alternating rows so that drift of the machine hits
+all alike.
 
-Also measured (the justification of the rule, sweep/multifidelity.py): for other seed and
-flood settings, the share of points the full model would take and the agreement they would
-reach (``Rule.closure`` on the two maps of this run: exact, no extra runs), and the
-threshold-margin rule (a point is untrusted when the averaged verdict changes with s_reach
-and s_hold moved by -delta or +delta: two more averaged sweeps per delta).
+With --rules, also measured (the averaged screen's rule, sweep/trust/multifidelity.py): for
+other seed and flood settings, the share of points the full model would take and the
+agreement they would reach (``Rule.closure`` on the two maps of this run: exact, no extra
+runs), and the threshold-margin rule (a point is untrusted when the averaged verdict changes
+with s_reach and s_hold moved by -delta or +delta: two more averaged sweeps per delta).
 """
 
 from __future__ import annotations
@@ -97,75 +100,97 @@ def _rule_table(cfg_path: Path, sets, averaged, full, cost, tmp: Path, deltas) -
     return out
 
 
+#: the rows of the table: (name, --set overrides); each runs cold, then warm
+ROWS = {
+    "full, dt = 1 ms": ["model.kind='full'"],
+    "multifidelity, coarse screen": ["model.kind='multifidelity'"],
+    "multifidelity, averaged screen": [
+        "model.kind='multifidelity'", "multifidelity.screen='averaged'"
+    ],
+    "coarse step alone (full, 4 dt)": ["model.kind='full'", "integrator.dt=0.004"],
+}  # fmt: skip
+FULL_ROW, COARSE_ROW, AVERAGED_ROW = (
+    "full, dt = 1 ms", "multifidelity, coarse screen", "multifidelity, averaged screen"
+)  # fmt: skip
+
+
 def main(argv=None) -> int:
     ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     ap.add_argument("config", nargs="?", default="configs/default.toml")
     ap.add_argument("--set", dest="sets", action="append", default=[], metavar="KEY=VALUE")
-    ap.add_argument("--no-rules", action="store_true", help="skip the table of rule variants")
+    ap.add_argument("--rules", action="store_true", help="also the averaged screen's rule table")
     args = H.parse_args(ap, argv, quick="a 480-point grid, t_end = 6 s")
     sets = (QUICK if args.quick else []) + args.sets
     config = H.ROOT / args.config if not os.path.isabs(args.config) else Path(args.config)
-    runs = {"full": ["model.kind='full'"], "multifidelity": ["model.kind='multifidelity'"]}
-    wall: dict[str, dict[str, float]] = {k: {} for k in runs}
-    other: dict[str, dict[str, float]] = {k: {} for k in runs}
+    wall: dict[str, dict[str, float]] = {k: {} for k in ROWS}
+    other: dict[str, dict[str, float]] = {k: {} for k in ROWS}
+    lines_said: dict[str, list[str]] = {}
     with tempfile.TemporaryDirectory(prefix="magpend-mf-") as tmp:
         tmp = Path(tmp)
         stores = {}
         for phase in ("cold", "warm"):
-            for name, over in runs.items():
-                cache = tmp / f"{name}.jax_cache"
+            for i, (name, over) in enumerate(ROWS.items()):
+                cache = tmp / f"row{i}.jax_cache"
                 sw = H.sweep_run(
-                    config, tmp, tag=f"{name}_{phase}", sets=[*sets, *over], cache=cache
+                    config, tmp, tag=f"row{i}_{phase}", sets=[*sets, *over], cache=cache
                 )
                 wall[name][phase] = sw.wall
                 other[name][phase] = sw.run.other_cores
                 stores[name] = sw
                 print(f"  {name} {phase}: {sw.wall:.1f} s", flush=True)
-                if name == "multifidelity":
-                    tail = [x for x in sw.run.stdout.splitlines() if "multi-fidelity:" in x]
-                    print("   ", *tail, flush=True)
-        full = stores["full"].dataset().load()
-        mf = stores["multifidelity"].dataset().load()
-        f_lab = full["success"].values.astype(bool)
-        m_lab = mf["success"].values.astype(bool)
-        by_full = mf["decided_by"].values == 1
-        averaged = mf["success_averaged"].values.astype(bool)
-        n = f_lab.size
-        agree = float(np.mean(m_lab == f_lab))
-        agree_full = float(np.mean((m_lab == f_lab)[by_full])) if by_full.any() else np.nan
-        averaged_agree = float(np.mean(averaged == f_lab))
-        out = stores["multifidelity"].run.stdout.splitlines()
-        mf_line = [x for x in out if "full model (" in x]
-        cost = np.asarray(full["t_stop"].values, np.float64)
-        table = [] if args.no_rules else _rule_table(
-            config, sets, averaged, f_lab, cost, tmp, () if args.quick else (0.05, 0.1)
+                said = [x for x in sw.run.stdout.splitlines() if "multi-fidelity:" in x]
+                lines_said[name] = said
+                print("   ", *said, flush=True)
+        fine = H.sweep_run(
+            config, tmp, tag="fine", sets=[*sets, "model.kind='full'", "integrator.dt=0.0005"],
+            cache=tmp / "row0.jax_cache",
         )  # fmt: skip
-    ratio = {p: wall["multifidelity"][p] / wall["full"][p] for p in ("cold", "warm")}
+        ref = stores[FULL_ROW].dataset()["success"].values.astype(bool)
+        ref_fine = fine.dataset()["success"].values.astype(bool)
+        labels = {k: sw.dataset()["success"].values.astype(bool) for k, sw in stores.items()}
+        mf = stores[COARSE_ROW].dataset().load()
+        by_full = float(np.mean(mf["decided_by"].values == 1))
+        unsettled = int(np.count_nonzero(mf["step_certified"].values == 0))
+        table = []
+        if args.rules:
+            av = stores[AVERAGED_ROW].dataset().load()
+            averaged = av["success_averaged"].values.astype(bool)
+            cost = np.asarray(stores[FULL_ROW].dataset()["t_stop"].values, np.float64)
+            table = _rule_table(
+                config, sets, averaged, ref, cost, tmp, () if args.quick else (0.05, 0.1)
+            )
+    n = ref.size
+    base = wall[FULL_ROW]
     lines = [
         f"Grid of `{config.name}`" + (f" with `{' '.join(sets)}`" if sets else "")
         + f" ({n:,} points); `sweep run` end to end, 2 local workers, store writes included; "
-        "each model cold (fresh compilation cache), then warm (same cache), alternating.",
+        "each row cold (fresh compilation cache), then warm (same cache), the rows alternating. "
+        "Agreement: `success` labels equal to the dt = 1 ms full map's and to a dt = 0.5 ms "
+        "full map's.",
         "",
-        "| run | full model wall (s) | multi-fidelity wall (s) | ratio (target <= 0.333) | "
-        "other load (cores) |",
-        "| --- | --- | --- | --- | --- |",
+        "| run | wall cold (s) | wall warm (s) | ratio cold (target <= 0.4) | ratio warm "
+        "(target <= 0.333) | = dt 1 ms map | = dt 0.5 ms map | other load (cores) |",
+        "| --- | --- | --- | --- | --- | --- | --- | --- |",
     ]  # fmt: skip
-    for p in ("cold", "warm"):
+    for name in ROWS:
+        w = wall[name]
         lines.append(
-            f"| {p} | {wall['full'][p]:.1f} | {wall['multifidelity'][p]:.1f} | {ratio[p]:.3f} | "
-            f"{other['full'][p]:.2f} / {other['multifidelity'][p]:.2f} |"
+            f"| {name} | {w['cold']:.1f} | {w['warm']:.1f} | {w['cold'] / base['cold']:.3f} | "
+            f"{w['warm'] / base['warm']:.3f} | {np.mean(labels[name] == ref):.2%} | "
+            f"{np.mean(labels[name] == ref_fine):.2%} | {other[name]['warm']:.2f} |"
         )
     lines += [
         "",
-        f"`success` of the multi-fidelity map equal to the full model's on {agree:.2%} of the "
-        f"points (target >= 99.5 %); on the {by_full.mean():.1%} of the points it sent to the "
-        f"full model: {agree_full:.2%}; the averaged model alone: {averaged_agree:.2%}.",
+        f"Coarse screen: {by_full:.1%} of the points decided by the full model at dt, "
+        f"{unsettled:,} unsettled (label changed between screen_dt and dt).",
     ]
-    if mf_line:
-        lines.append(f"`sweep run` said: {mf_line[-1].strip().removeprefix('sweep run: ')}")
+    for name in (COARSE_ROW, AVERAGED_ROW):
+        for x in lines_said.get(name, []):
+            lines.append(f"`sweep run` said ({name}): {x.strip().removeprefix('sweep run: ')}")
     if table:
-        lines += ["", "Rules measured on this run's two maps:", "", *table]
-    H.publish(args, "Multi-fidelity vs full model", lines, script="bench_multifidelity.py")
+        lines += ["", "Averaged-screen rules measured on this run's two maps:", "", *table]
+    H.publish(args, "Multi-fidelity: coarse and averaged screens", lines,
+              script="bench_multifidelity.py")  # fmt: skip
     return 0
 
 

@@ -168,13 +168,13 @@ def carried(metrics: tuple[Metric, ...]) -> tuple[Metric, ...]:
     return tuple(m for m in metrics if m.carried)
 
 
-def _view(prev: Core, times, obs, crossing, inputs: Inputs) -> Step:
+def _view(prev: Core, times, obs, crossing, inputs: Inputs, s_prev) -> Step:
     """The metrics' view of a step from the core before it (``prev``: the last kept state),
-    ``times`` = (t_prev, t, dt), the new state's observation ``obs`` = (E, P, Q, i1, i2, s)
-    and ``crossing`` = (taken, reached_now, frac)."""
+    ``times`` = (t_prev, t, dt), the new state's observation ``obs`` = (E, P, Q, i1, i2, s),
+    ``crossing`` = (taken, reached_now, frac, reached) and the share ``s_prev`` of ``prev``."""
     t_prev, t, dt = times
     E, P, Q, i1, i2, s = obs
-    taken, reached_now, frac = crossing
+    taken, reached_now, frac, reached = crossing
     return Step(
         t_prev=t_prev,
         t=t,
@@ -185,6 +185,8 @@ def _view(prev: Core, times, obs, crossing, inputs: Inputs) -> Step:
         i1=i1,
         i2=i2,
         s=s,
+        s_prev=s_prev,
+        reached=reached,
         taken=taken,
         reached_now=reached_now,
         frac=frac,
@@ -243,7 +245,8 @@ def _init_core(prog: Program, y0, inputs: Inputs, obs, currents) -> Carry:
         i2=i2,
     )
     times = (0.0, 0.0, prog.dt)
-    st = _view(core, times, (E, P, Q, i1, i2, s), (core.active, reached, zero), inputs)
+    crossing = (core.active, reached, zero, reached)
+    st = _view(core, times, (E, P, Q, i1, i2, s), crossing, inputs, s)
     return Carry(core, tuple(m.init(st) for m in carried(prog.metrics)))
 
 
@@ -310,7 +313,7 @@ def _judge(prog: Program, inputs: Inputs, c: Carry, t, new, currents):
     stop = ~take | floor | lost_now | singular
     i1, i2 = i_left
     obs = (E, P, Q, i1, i2, s)
-    st = _view(core, (t, t_new, dt), obs, (take, new_reach, frac), inputs)
+    st = _view(core, (t, t_new, dt), obs, (take, new_reach, frac, reached), inputs, s_prev)
     values = tuple(m.update(v, st) for m, v in zip(carried(prog.metrics), c.metrics, strict=True))
     core = Core(
         y=select(take, y_new, core.y),

@@ -32,7 +32,15 @@ from ._registry import Registry
 if TYPE_CHECKING:
     from ._params import ModelParams
 
-__all__ = ["METRICS", "Metric", "Outcome", "Step", "cf_attrs", "register_metric"]
+__all__ = [
+    "METRICS",
+    "SCREEN_METRICS",
+    "Metric",
+    "Outcome",
+    "Step",
+    "cf_attrs",
+    "register_metric",
+]
 
 
 class Step(NamedTuple):
@@ -40,8 +48,8 @@ class Step(NamedTuple):
     (each field is described where it is declared below).
 
     At ``init`` (t = 0): ``t = t_prev = 0.0``, ``taken`` = the trajectory starts valid
-    (status 0), ``reached_now`` = s(0) >= s_reach, ``frac = 0`` and the ``*_prev`` fields
-    equal the current ones.
+    (status 0), ``reached_now = reached`` = s(0) >= s_reach, ``frac = 0`` and the ``*_prev``
+    fields equal the current ones.
     """
 
     t_prev: Any  #: time of the state before the step, s (array, or 0.0 at init)
@@ -53,6 +61,8 @@ class Step(NamedTuple):
     i1: Any  #: coil currents at the new state, A
     i2: Any
     s: Any  #: share on the target pendulum, sign * P
+    s_prev: Any  #: s of the last kept state (time t_prev)
+    reached: Any  #: bool: s reached s_reach at or before this step
     taken: Any  #: bool: the step is kept (active, finite, valid); False leaves a value as is
     reached_now: Any  #: bool: s crossed s_reach in this step, at t_prev + frac dt
     frac: Any  #: fraction of the step where s crossed s_reach (linear interpolation)
@@ -399,3 +409,30 @@ for _metric in (
 ):
     register_metric(_metric)
 del _metric
+
+
+# -- metrics a screen streams besides METRICS (the coarse screen's trust rule reads them) ------
+
+
+def _s_low_init(st: Step):
+    return jnp.where(st.reached, st.s, jnp.full_like(st.E, jnp.nan))
+
+
+def _s_low_update(v, st: Step):
+    return jnp.where(st.taken & st.reached, jnp.fmin(v, st.s), v)
+
+
+#: records a sweep streams only where a product asks for them (by name), kept out of METRICS
+#: so that every other store keeps its variables
+SCREEN_METRICS: Registry[Metric] = Registry("screen metric", _check_metric)
+SCREEN_METRICS.register(
+    Metric(
+        "s_low",
+        "float64",
+        _NAN,
+        "1",
+        "minimum of s from t_reach to t_stop (the hold margin is s_low - s_hold)",
+        init=_s_low_init,
+        update=_s_low_update,
+    )
+)

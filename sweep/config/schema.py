@@ -29,6 +29,7 @@ from .plausible import check_meaningful
 from .sampling import SamplingSection, check_sampling
 from .sections import (
     MULTIFIDELITY,
+    SCREEN_KINDS,
     ControlSection,
     IntegratorSection,
     LimitsSection,
@@ -58,6 +59,9 @@ LATER_KEYS = {"realism": ("daq_period",)}
 #: sections added after stores were made, left out of the fingerprint while absent (the same
 #: rule for whole sections)
 LATER_SECTIONS = ("sampling", "shock")
+#: [multifidelity] keys added with the coarse screen: left out of the fingerprint when the
+#: screen is the averaged model (every earlier multi-fidelity store's), on which they act not
+COARSE_SCREEN_KEYS = ("screen", "screen_dt", "step_check", "pilot_fraction", "margin_quantile")
 
 
 def result_settings(data: dict) -> dict:
@@ -126,6 +130,31 @@ class Config(StrictSection):
     #: [multifidelity]: acts (and enters the fingerprint) only for model.kind =
     #: "multifidelity"
     multifidelity: MultifidelitySection = MultifidelitySection()
+
+    @model_validator(mode="after")
+    def _screen(self):
+        # first: a multi-fidelity run's kinds, and so its steps, depend on its screen
+        self.model._screen_kind = SCREEN_KINDS[self.multifidelity.screen]
+        if self.model.kind != MULTIFIDELITY or self.multifidelity.screen != "coarse":
+            return self
+        dt, screen = self.integrator.dt, self.screen_dt
+        k = screen / dt
+        if round(k) < 2 or abs(round(k) * dt - screen) > 1e-9 * screen:
+            near = ", ".join(f"{n * dt:g}" for n in (2, 4, 8) if n * dt != screen)
+            raise ValueError(
+                f"multifidelity.screen_dt = {screen:g} s: must be a whole multiple (at least 2) "
+                f"of integrator.dt = {dt:g} s, e.g. {near}"
+            )
+        coarsest = 2 * screen if self.multifidelity.step_check else screen
+        n = round(self.integrator.t_end / coarsest)
+        if n < 1 or abs(n * coarsest - self.integrator.t_end) > 1e-9 * max(1.0, coarsest):
+            what = "2 x multifidelity.screen_dt" if self.multifidelity.step_check else (
+                "multifidelity.screen_dt")  # fmt: skip
+            raise ValueError(
+                f"integrator.t_end = {self.integrator.t_end:g} s must be a whole multiple of "
+                f"{what} = {coarsest:g} s (multifidelity.screen_dt = {screen:g} s)"
+            )
+        return self
 
     @model_validator(mode="after")
     def _limits(self):
@@ -233,6 +262,17 @@ class Config(StrictSection):
         return tuple(K.MODELS[f].step for f in self.model.forms)
 
     @property
+    def screen_dt(self) -> float:
+        """The coarse screen's step (s): multifidelity.screen_dt, by default 4 x integrator.dt."""
+        given = self.multifidelity.screen_dt
+        return 4 * self.integrator.dt if given is None else given
+
+    @property
+    def coarse_screen(self) -> bool:
+        """A multi-fidelity run whose screen is the full model at a coarse step."""
+        return self.model.kind == MULTIFIDELITY and self.multifidelity.screen == "coarse"
+
+    @property
     def model_dt(self) -> float:
         """The step the chosen model takes (s): integrator.dt for the full model,
         integrator.averaged_dt for the averaged one (its record's ``step``)."""
@@ -331,6 +371,9 @@ class Config(StrictSection):
         data = result_settings(self.model_dump(mode="json"))
         if self.model.kind != MULTIFIDELITY:  # [multifidelity] changes nothing then
             data.pop("multifidelity", None)
+        elif self.multifidelity.screen == "averaged":
+            for k in COARSE_SCREEN_KEYS:
+                data["multifidelity"].pop(k, None)
         blob = json.dumps(data, sort_keys=True, separators=(",", ":"))
         return hashlib.sha256(blob.encode()).hexdigest()
 

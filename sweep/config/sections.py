@@ -6,7 +6,7 @@ from __future__ import annotations
 import math
 from typing import Any, Literal
 
-from pydantic import BaseModel, ConfigDict, field_validator, model_validator
+from pydantic import BaseModel, ConfigDict, PrivateAttr, field_validator, model_validator
 
 import kernels as K
 
@@ -37,6 +37,9 @@ class RigOverrides(StrictSection):
 MULTIFIDELITY = "multifidelity"
 #: the kinds a multi-fidelity sweep integrates: the screen first, then the one that decides
 MULTIFIDELITY_KINDS = ("averaged", "full")
+#: [multifidelity] screen -> the model kind that screens (the full model at a coarse step, or
+#: the averaged model); the full model at integrator.dt decides
+SCREEN_KINDS = {"coarse": "full", "averaged": "averaged"}
 #: the kinds `sweep compare` and `simulate --compare` put side by side, the reference first
 COMPARED_KINDS = ("full", "averaged")
 
@@ -58,8 +61,9 @@ def _choice(key: str, value: Any, choices: tuple[str, ...]) -> str:
 
 class ModelSection(StrictSection):
     """[model]: ``kind`` (a registered model's kind: "full" (6)-(7), "averaged"; or
-    "multifidelity": the averaged model everywhere and the full model where its verdict is not
-    trusted, see [multifidelity]), ``averaged_form`` (the averaged kind's form: "envelope",
+    "multifidelity": a screen everywhere (the full model at a coarse step, or the averaged
+    model) and the full model at integrator.dt where its verdict is not trusted, see
+    [multifidelity]), ``averaged_form`` (the averaged kind's form: "envelope",
     regular at P = +-1, or "epd", (17)), ``magnets`` (Table 2 preset), ``friction_eps``
     (rad/s), ``friction_smoothing`` (the full model's option), ``phi_max`` (rad),
     ``p_singular`` (status 3 of the epd form), ``params``."""
@@ -67,8 +71,8 @@ class ModelSection(StrictSection):
     kind: str = key(
         "full",
         doc="full model (6)-(7), the averaged model (17) (leading-order averaging), or "
-        "multifidelity: the averaged model everywhere and the full model where its verdict is "
-        "not trusted ([multifidelity])",
+        "multifidelity: a screen everywhere (the full model at a coarse step, or the averaged "
+        "model) and the full model where its verdict is not trusted ([multifidelity])",
         choices=model_kinds,
     )
     #: averaged sweeps use the regular envelope form; "epd" is the (E, P, Delta) form (17)
@@ -99,6 +103,9 @@ class ModelSection(StrictSection):
         0.999, gt=0, lt=1, doc="|P| where the (E, P, Delta) form stops (status 3)"
     )
     params: RigOverrides = key(RigOverrides(), doc="Table 2/Table 1 values replacing the preset's")
+    #: the kind that screens a multi-fidelity sweep (SCREEN_KINDS of [multifidelity] screen;
+    #: set by Config, which sees that section)
+    _screen_kind: str = PrivateAttr("averaged")
 
     @field_validator("kind", mode="before")
     @classmethod
@@ -130,7 +137,9 @@ class ModelSection(StrictSection):
     @property
     def kinds(self) -> tuple[str, ...]:
         """The model kinds a run of this section integrates, in the order it runs them."""
-        return MULTIFIDELITY_KINDS if self.kind == MULTIFIDELITY else (self.kind,)
+        if self.kind == MULTIFIDELITY:
+            return (self._screen_kind, MULTIFIDELITY_KINDS[-1])
+        return (self.kind,)
 
     def form_of(self, kind: str) -> str:
         """The registered form (kernels.MODELS name) of ``kind`` this section selects: the
@@ -401,8 +410,17 @@ class LimitsSection(StrictSection):
 
 
 class MultifidelitySection(StrictSection):
-    """[multifidelity] (model.kind = "multifidelity" only): which averaged verdicts are not
-    trusted and go to the full model (docs/ARCHITECTURE.md, "Multi-fidelity sweeps").
+    """[multifidelity] (model.kind = "multifidelity" only): the screen, and which of its
+    verdicts are not trusted and go to the full model at integrator.dt (docs/ARCHITECTURE.md,
+    "Multi-fidelity sweeps").
+
+    ``screen``: "coarse" (the full model at ``screen_dt``, by default 4 x integrator.dt; its
+    trust rule reads each point's margins to the verdict's thresholds against the step error
+    a pilot sample measures, and, with ``step_check``, the verdict at 2 x screen_dt) or
+    "averaged" (the averaged model; its rule seeds at the averaged map's basin boundaries).
+    ``pilot_fraction``: the share of points, drawn by grid index, that the full model
+    recomputes first to measure the screen's margin errors; ``margin_quantile``: the quantile
+    of those errors a margin must exceed to be trusted.
 
     ``seed_dims``: grid dimensions along which a grid neighbour with the other averaged
     ``success`` label makes a point untrusted (default: every initial-state dimension the
@@ -414,16 +432,41 @@ class MultifidelitySection(StrictSection):
     cost of that pass; not part of the fingerprint).
     """
 
+    screen: Literal["coarse", "averaged"] = key(
+        "coarse",
+        doc="the screening fidelity: the full model at screen_dt, or the averaged model",
+    )
+    screen_dt: float | None = key(
+        None, gt=0, units="s",
+        doc="step of the coarse screen, a whole multiple of integrator.dt (default 4 x "
+        "integrator.dt)",
+    )  # fmt: skip
+    step_check: bool = key(
+        True,
+        doc="the coarse screen also integrates every point at 2 x screen_dt; where the verdict "
+        "differs, the full model decides",
+    )
+    pilot_fraction: float = key(
+        0.02, gt=0, le=1,
+        doc="share of the points (drawn by grid index) the full model recomputes first, to "
+        "measure the coarse screen's margin errors",
+    )  # fmt: skip
+    margin_quantile: float = key(
+        0.99, gt=0, lt=1,
+        doc="quantile of the pilot's margin errors below which a coarse verdict's margin is not "
+        "trusted",
+    )  # fmt: skip
     seed_dims: list[str] | None = key(
         None,
-        doc="dimensions along which a neighbour with the other averaged success label makes a "
-        "point untrusted (default: the initial-state dimensions E0, P0, Delta0 the grid sweeps)",
+        doc="averaged screen: dimensions along which a neighbour with the other averaged "
+        "success label makes a point untrusted (default: the initial-state dimensions E0, "
+        "P0, Delta0 the grid sweeps)",
     )
     flood_dims: list[str] | None = key(
         None,
-        doc="dimensions along which a point where the full model overturns the averaged "
+        doc="dimensions along which a point where the full model overturns the screen's "
         "verdict makes its neighbours untrusted too, until none is overturned (default: "
-        "seed_dims; [] for no flood)",
+        "seed_dims, or E0, P0, Delta0; [] for no flood)",
     )
     batch_points: int | None = key(
         None, ge=1, le=1_000_000,

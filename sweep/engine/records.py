@@ -59,10 +59,14 @@ class Records:
     @classmethod
     def from_config(cls, cfg: Config, kind: str | None = None) -> Records:
         """Records.from_config(cfg, kind=None) -> the law ``cfg.control.law``, every
-        registered metric (kernels.METRICS) and the model form of ``kind`` (default the first
-        kind the run integrates), from this process's registries."""
+        registered metric (kernels.METRICS; a coarse-screen multi-fidelity run also the
+        kernels.SCREEN_METRICS its trust rule reads) and the model form of ``kind`` (default
+        the first kind the run integrates), from this process's registries."""
         model = cfg.model.model_record(kind)
-        return cls(K.LAWS[cfg.control.law], tuple(K.METRICS.values()), model)
+        metrics = tuple(K.METRICS.values())
+        if cfg.coarse_screen:
+            metrics += tuple(K.SCREEN_METRICS.values())
+        return cls(K.LAWS[cfg.control.law], metrics, model)
 
     def model_for(self, cfg: Config) -> K.Model:
         """The model form ``cfg`` integrates: the records' own when it is that form (a

@@ -164,6 +164,12 @@ def run_certify(
     info, cfg, g = open_sweep_store(store)
     if info.attrs.get("product") == "compare":
         raise ConfigError(f"store {str(store)!r} is a `sweep compare` store; certify a sweep")
+    if cfg.coarse_screen:
+        raise ConfigError(
+            f"store {str(store)!r} is a multi-fidelity sweep with the coarse screen: its "
+            "`step_certified` already says which points kept their label at two steps (`sweep "
+            "status`); certify a sweep of model.kind = 'full' for dt/2 and friction_eps/2"
+        )
     # [realism] on the nominal rig too: its sensor runs at realism.daq_period whatever the
     # step, and each point's noise is keyed by its grid index, so dt/2 changes the numerics only
     require_nominal(cfg, "sweep certify", store, realism=True)

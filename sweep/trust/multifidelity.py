@@ -53,7 +53,7 @@ import numpy as np
 
 import kernels as K
 
-from ..config import MULTIFIDELITY, Config
+from ..config import MULTIFIDELITY, MULTIFIDELITY_KINDS, Config
 from ..engine.execute import ChunksFailed
 from ..engine.products import Product, register_product
 from ..engine.records import Records, unpack
@@ -68,6 +68,9 @@ from ..store import (
     write_chunk_fenced,
 )
 from .basins import axes_of, boundary_mask, dilate, periodic_dims
+from .confirm import FULL, Commits
+from .multifidelity_status import saved_line, status_lines
+from .screen import MARGIN_NAMES, MARGIN_UNITS, MARGINS, MarginErrors, margins, pilot_mask
 
 #: variables a multi-fidelity store holds besides the metrics: (dtype, CF attributes, fill
 #: value declared as _FillValue: 255 reads as missing, "not computed yet")
@@ -96,39 +99,129 @@ MULTIFIDELITY_VARIABLES: dict[str, tuple[str, dict[str, Any], Any]] = {
 }
 
 
+#: the variables of a coarse-screen store besides the metrics (the same layout rules)
+COARSE_VARIABLES: dict[str, tuple[str, dict[str, Any], Any]] = {
+    **{
+        f"margin_{k}": (
+            "float64",
+            {"units": MARGIN_UNITS[k], "long_name": f"coarse screen's margin: {MARGIN_NAMES[k]}"},
+            np.nan,
+        )
+        for k in MARGINS
+    },
+    "success_check": (
+        "uint8",
+        {
+            "units": "1",
+            "long_name": "success of the coarse screen at 2 x screen_dt (its step check)",
+            "flag_values": [0, 1],
+            "flag_meanings": "false true",
+        },
+        255,
+    ),
+    "step_certified": (
+        "uint8",
+        {
+            "units": "1",
+            "long_name": "success the same at the two steps the point was computed at (the "
+            "full model: screen_dt and integrator.dt; the screen: screen_dt and 2 x "
+            "screen_dt); 0: unsettled, missing: computed at one step",
+            "flag_values": [0, 1],
+            "flag_meanings": "unsettled certified",
+        },
+        255,
+    ),
+    "success_screen": (
+        "uint8",
+        {
+            "units": "1",
+            "long_name": "success of the coarse screen (the full model at screen_dt)",
+            "flag_values": [0, 1],
+            "flag_meanings": "false true",
+        },
+        255,
+    ),
+    "decided_by": (
+        "uint8",
+        {
+            "units": "1",
+            "long_name": "decided by the full model at integrator.dt (1) or by the coarse "
+            "screen (0), whose verdict and metrics the point holds (missing: undecided)",
+            "flag_values": [0, 1],
+            "flag_meanings": "screen full",
+        },
+        255,
+    ),
+}
+
 #: decided_by flag values (MULTIFIDELITY_VARIABLES) and the fill of an undecided point
-AVERAGED, FULL, UNSET = 0, 1, 255
+AVERAGED, UNSET = 0, 255
+SCREEN = AVERAGED  # the coarse screen's flag: the same value
+
+
+def variables(cfg: Config) -> dict[str, tuple[str, dict[str, Any], Any]]:
+    """The variables a multi-fidelity store of ``cfg`` holds besides the metrics."""
+    if not cfg.coarse_screen:
+        return dict(MULTIFIDELITY_VARIABLES)
+    out = dict(COARSE_VARIABLES)
+    if not cfg.multifidelity.step_check:
+        out.pop("success_check")
+    return out
+
 
 # -- the averaged pass ------------------------------------------------------------------------
+
+
+def screen_config(cfg: Config) -> Config:
+    """screen_config(cfg) -> the config of the screen: the full model at screen_dt (the
+    coarse screen) or the averaged model."""
+    if cfg.coarse_screen:
+        return cfg.with_model(MULTIFIDELITY_KINDS[-1], **{"integrator.dt": cfg.screen_dt})
+    return cfg.with_model(cfg.model.kinds[0])
+
+
+def screen_variable(cfg: Config) -> str:
+    """The variable of the screen's own verdict ("success_screen" or "success_averaged"):
+    the one its pass commits last, proof that the chunk's first pass is whole."""
+    return "success_screen" if cfg.coarse_screen else "success_averaged"
 
 
 def task(
     store: str, cfg: Config, grid: Grid, chunk: int, records: bytes, epoch: str
 ) -> dict[str, Any]:
-    """task(store, cfg, grid, chunk, records, epoch) -> summary: the averaged pass of one
+    """task(store, cfg, grid, chunk, records, epoch) -> summary: the screen's pass of one
     chunk (runs on a worker; the same summary as ``tasks.compute_chunk``).
 
-    Commits every metric variable of the chunk's block with the averaged model's values and
-    ``success_averaged`` (renamed last), fenced by ``epoch``; ``done`` and ``decided_by``
+    Commits every metric variable of the chunk's block with the screen's values and the
+    screen's own variables (the coarse screen: its margins, its verdict at 2 x screen_dt and
+    ``step_certified`` unset), its verdict last, fenced by ``epoch``; ``done`` and ``decided_by``
     stay unwritten (the full pass completes the chunk).
     """
     from ..engine.batch import evaluate_points  # JAX: loaded on the worker, never in the client
 
     t0 = time.perf_counter()
     recs = unpack(records)
-    acfg = cfg.with_model(cfg.model.kinds[0])  # the screen
+    scfg = screen_config(cfg)
     points = grid.points(chunk)
-    metrics = evaluate_points(
-        acfg, points, pad_to=grid.capacity, records=recs, early_exit=cfg.integrator.early_exit
-    )
+    run = dict(pad_to=grid.capacity, records=recs, early_exit=cfg.integrator.early_exit)
+    metrics = evaluate_points(scfg, points, **run)
+    steps = int(np.rint(np.asarray(metrics["t_stop"], np.float64) / scfg.model_dt).sum())
+    extra: dict[str, np.ndarray] = {}
+    if cfg.coarse_screen:
+        from .screen import margins
+
+        for k, v in margins(metrics, points["E0"], cfg).items():
+            extra[f"margin_{k}"] = v
+        if cfg.multifidelity.step_check:
+            ccfg = cfg.with_model(MULTIFIDELITY_KINDS[-1], **{"integrator.dt": 2 * cfg.screen_dt})
+            check = evaluate_points(ccfg, points, **run)
+            extra["success_check"] = np.asarray(check["success"]).astype(np.uint8)
+            steps += int(np.rint(np.asarray(check["t_stop"], np.float64) / ccfg.model_dt).sum())
+        extra["step_certified"] = np.full(len(points["E0"]), UNSET, np.uint8)
     t1 = time.perf_counter()
-    sa = np.asarray(metrics["success"]).astype(np.uint8)
-    write_chunk(
-        store, grid, chunk, metrics, epoch, recs.metrics, extra={"success_averaged": sa},
-        done=False,
-    )  # fmt: skip
+    extra[screen_variable(cfg)] = np.asarray(metrics["success"]).astype(np.uint8)  # last
+    write_chunk(store, grid, chunk, metrics, epoch, recs.metrics, extra=extra, done=False)
     t2 = time.perf_counter()
-    steps = int(np.rint(np.asarray(metrics["t_stop"], np.float64) / acfg.model_dt).sum())
     return {
         "chunk": chunk,
         "points": len(points["E0"]),
@@ -205,13 +298,15 @@ class FullPass:
     Parameters
     ----------
     seeds : int
-        Untrusted points of the averaged boundary.
+        Points the rule made untrusted before any flood (the averaged screen: its basin
+        boundary; the coarse screen: the pilot, near margins, step-check flips and the points
+        it cannot judge).
     untrusted : int
         Points decided by the full model in the end (seeds and flood).
     computed : int
         Full-model points integrated by this run (the others were in the store: a resume).
     disagree : int
-        Untrusted points where the full verdict differs from the averaged one.
+        Untrusted points where the full verdict differs from the screen's.
     batches : int
         Full-model tasks.
     steps : int
@@ -220,6 +315,11 @@ class FullPass:
         Wall time of the pass, s.
     commits : int
         Chunk commits into the store (checkpoints and the final ``decided_by``/``done``).
+    errors : MarginErrors, optional
+        The coarse screen's margin errors, measured on its pilot.
+    certified, unsettled : int
+        Coarse screen: points whose verdict was the same at their two steps, and those whose
+        verdict changed.
     """
 
     seeds: int = 0
@@ -233,83 +333,28 @@ class FullPass:
     writes_s: float = 0.0
     commits: int = 0
     rounds: list[int] = field(default_factory=list)
+    screen: str = "averaged"
+    errors: MarginErrors | None = None
+    certified: int = 0
+    unsettled: int = 0
 
     def line(self) -> str:
-        """One line for `sweep run`."""
+        """One line for `sweep run` (two for the coarse screen: its margin errors)."""
         n = max(self.grid_size, 1)
-        return (
+        seeds = "averaged boundary cells" if self.screen == "averaged" else "seeds of the rule"
+        out = (
             f"multi-fidelity: {self.untrusted:,} points ({100 * self.untrusted / n:.1f} %) "
-            f"decided by the full model ({self.seeds:,} averaged boundary cells, "
+            f"decided by the full model ({self.seeds:,} {seeds}, "
             f"{self.untrusted - self.seeds:,} by the flood; {self.disagree:,} verdicts changed), "
             f"{self.computed:,} computed now in {self.batches} batches, {self.wall_s:.1f} s "
             f"({self.commits} chunk commits, {self.writes_s:.1f} s)"
         )
-
-
-def _flat_to_chunks(grid: Grid, idx: np.ndarray):
-    """Group flat grid indices by chunk: yields (chunk, region, local multi-index tuple, sel)
-    where ``sel`` picks the entries of ``idx`` in that chunk."""
-    coords = np.unravel_index(idx, grid.shape)
-    chunks = np.asarray(grid.chunks)
-    block = np.stack([c // s for c, s in zip(coords, chunks, strict=True)])
-    cid = np.ravel_multi_index(tuple(block), grid.blocks)
-    order = np.argsort(cid, kind="stable")
-    cid_sorted = cid[order]
-    starts = np.flatnonzero(np.r_[True, cid_sorted[1:] != cid_sorted[:-1]])
-    ends = np.r_[starts[1:], len(order)]
-    for a, b in zip(starts, ends, strict=True):
-        sel = order[a:b]
-        c = int(cid_sorted[a])
-        region = grid.region(c)
-        local = tuple(coords[d][sel] - region[d].start for d in range(len(grid.shape)))
-        yield c, region, local, sel
-
-
-class _Commits:
-    """The full pass's results on their way into the store: buffered on the client, committed
-    chunk by chunk (``flush``), each commit fenced by the run's epoch."""
-
-    def __init__(self, store: Path, grid: Grid, records: Records, epoch: str, decided):
-        self.store, self.grid, self.records, self.epoch = store, grid, records, epoch
-        self.decided = decided  # the store's decided_by, kept up to date by the commits
-        self.idx: list[np.ndarray] = []
-        self.values: list[dict[str, np.ndarray]] = []
-        self.seconds = 0.0
-        self.commits = 0
-
-    def add(self, idx: np.ndarray, metrics: dict[str, np.ndarray]) -> None:
-        self.idx.append(np.asarray(idx))
-        self.values.append(metrics)
-
-    def flush(self) -> None:
-        """Commit every buffered result: per touched chunk, its metric blocks with the full
-        values at those points and ``decided_by`` = full there (renamed last)."""
-        if not self.idx:
-            return
-        t = time.perf_counter()
-        idx = np.concatenate(self.idx)
-        vals = {k: np.concatenate([v[k] for v in self.values]) for k in self.values[0]}
-        g = open_group(self.store)
-        grid = self.grid
-        for chunk, region, local, sel in _flat_to_chunks(grid, idx):
-            blocks: dict[str, np.ndarray] = {}
-            with quiet_zarr():
-                for m in self.records.metrics:
-                    block = np.array(g[m.name][region])
-                    block[local] = np.asarray(vals[m.name][sel]).astype(m.dtype)
-                    blocks[m.name] = block
-                decided = np.array(self.decided[region], dtype=np.uint8)
-                decided[local] = FULL
-                blocks["decided_by"] = decided
-                write_chunk_fenced(
-                    self.store, grid.block_index(chunk), region, blocks, self.epoch,
-                    last="decided_by", check=check_region,
-                )  # fmt: skip
-            self.decided[region] = decided
-            self.commits += 1
-        self.idx.clear()
-        self.values.clear()
-        self.seconds += time.perf_counter() - t
+        if self.screen == "coarse":
+            out += (
+                f"; {self.certified:,} points certified, {self.unsettled:,} unsettled\n"
+                f"multi-fidelity: {self.errors.line() if self.errors else 'no pilot'}"
+            )
+        return out
 
 
 def _read(g, name: str, grid: Grid, fill) -> np.ndarray:
@@ -319,12 +364,59 @@ def _read(g, name: str, grid: Grid, fill) -> np.ndarray:
     return read_chunks(g[name], grid, fill)[0]
 
 
+class _CoarseSeeds:
+    """The coarse screen's seeds: the pilot first; once every pilot point is known, the
+    margin errors it measures and the points they make untrusted (sweep.trust.screen)."""
+
+    def __init__(self, g, cfg: Config, grid: Grid, known: np.ndarray, screen: np.ndarray):
+        self.cfg = cfg
+        mf = cfg.multifidelity
+        self.E0 = np.broadcast_to(
+            grid.coords["E0"].reshape([-1 if d == "E0" else 1 for d in grid.dims]), grid.shape
+        )
+        self.screen_m = {k: _read(g, f"margin_{k}", grid, np.nan) for k in MARGINS}
+        self.fine_m = {k: np.full(grid.shape, np.nan) for k in MARGINS}
+        if known.any():  # the stored full-model points (a resume): their margins at dt
+            stored = {n: _read(g, n, grid, np.nan)[known] for n in _MARGIN_INPUTS}
+            for k, v in margins(stored, self.E0[known], cfg).items():
+                self.fine_m[k][known] = v
+        self.check = _read(g, "success_check", grid, UNSET) if mf.step_check else None
+        self.screen = screen
+        self.pilot = pilot_mask(grid.shape, mf.pilot_fraction)
+        self.errors: MarginErrors | None = None
+
+    def add(self, idx: np.ndarray, metrics: dict[str, np.ndarray]) -> None:
+        """The margins at dt of full-model results at flat indices ``idx``."""
+        for k, v in margins(metrics, self.E0.flat[idx], self.cfg).items():
+            self.fine_m[k].flat[idx] = v
+
+    def ready(self, known: np.ndarray) -> np.ndarray | None:
+        """The rule's seeds once the whole pilot is known (once; None before and after)."""
+        if self.errors is not None or not known[self.pilot].all():
+            return None
+        p = self.pilot
+        self.errors = MarginErrors.measure(
+            {k: v[p] for k, v in self.screen_m.items()},
+            {k: v[p] for k, v in self.fine_m.items()},
+            self.cfg.multifidelity.margin_quantile,
+        )
+        seeds = self.errors.untrusted(self.screen_m)
+        if self.check is not None:
+            seeds |= self.check != self.screen
+        return seeds
+
+
+#: the metrics the margins read (sweep.trust.screen.margins)
+_MARGIN_INPUTS = ("P_min", "P_max", "t_reach", "status", "success", "held", "E_end", "s_low")
+
+
 def full_pass(
     client, cfg: Config, grid: Grid, store, records: Records, epoch: str, quiet: bool
 ) -> FullPass:
     """full_pass(client, cfg, grid, store, records, epoch, quiet) -> FullPass: run the rule
-    and the full model on the untrusted points (every chunk's averaged pass is proven), and
-    commit the results and the final ``decided_by`` and ``done`` under ``epoch``.
+    and the full model on the untrusted points (every chunk's screen pass is proven), and
+    commit the results and the final ``decided_by`` (and ``step_certified``) and ``done`` under
+    ``epoch``.
 
     Full-model points already in the store (``decided_by`` = full: an interrupted run) are
     not computed again; their verdicts enter the rule as if they had just been computed.
@@ -344,26 +436,47 @@ def full_pass(
     t0 = time.perf_counter()
     store = Path(store)
     g = open_group(store)
-    averaged = _read(g, "success_averaged", grid, UNSET)
-    if np.any(averaged == UNSET):
-        bad = [c for c, r in grid.iter_regions() if np.any(averaged[r] == UNSET)]
+    coarse = cfg.coarse_screen
+    screen = _read(g, screen_variable(cfg), grid, UNSET)
+    if np.any(screen == UNSET):
+        bad = [c for c, r in grid.iter_regions() if np.any(screen[r] == UNSET)]
         raise RuntimeError(
-            f"the averaged pass is not complete in chunks {bad[:10]}; run `sweep repair {store}`"
+            f"the screen's pass is not complete in chunks {bad[:10]}; run `sweep repair {store}`"
         )
     decided = _read(g, "decided_by", grid, UNSET)
     done = _read(g, DONE, grid, 0)
     known = decided == FULL
     full = np.where(known, _read(g, "success", grid, 0), UNSET).astype(np.uint8)
     rule = Rule.from_config(cfg, grid)
-    untrusted = rule.seed(averaged)
-    report = FullPass(seeds=int(untrusted.sum()), grid_size=grid.size)
-    # what the stored full verdicts already imply (a resumed pass)
-    frontier = untrusted & known
-    while frontier.any():
-        new = rule.spread(frontier & (full != averaged), untrusted)
-        untrusted |= new
-        frontier = new & known
-    pending = np.flatnonzero(untrusted & ~known)
+    coarse_seeds = _CoarseSeeds(g, cfg, grid, known, screen) if coarse else None
+    untrusted = coarse_seeds.pilot.copy() if coarse else rule.seed(screen)
+    report = FullPass(grid_size=grid.size, screen=cfg.multifidelity.screen)
+    seeded = untrusted.copy()  # the rule's seeds (the flood adds the others)
+    queued: list[np.ndarray] = []
+
+    def grow(new: np.ndarray) -> None:
+        """``new`` just became untrusted: queue what is not known, and flood from the known
+        points among them where the full model disagrees, until nothing new turns up."""
+        nonlocal untrusted
+        while new.any():
+            fresh = np.flatnonzero(new & ~known)
+            if fresh.size:
+                queued.append(fresh)
+            new = rule.spread(new & known & (full != screen), untrusted)
+            untrusted |= new
+
+    def seed_more() -> None:
+        seeds = coarse_seeds.ready(known) if coarse else None
+        if seeds is not None:
+            seeded[...] = seeded | seeds
+            new = seeds & ~untrusted
+            untrusted[...] = untrusted | new
+            grow(new)
+
+    grow(untrusted.copy())  # what the stored full verdicts already imply (a resume)
+    seed_more()
+    pending = np.unique(np.concatenate(queued)) if queued else np.zeros(0, np.intp)
+    queued.clear()
 
     fcfg = cfg.with_model(cfg.model.kinds[-1])  # the model that decides
     mf = cfg.multifidelity
@@ -371,7 +484,7 @@ def full_pass(
     every = mf.checkpoint_s
     batcher = Batcher(client, fcfg, records, batch, label="sweep run: full model")
     workers = batcher.workers
-    commits = _Commits(store, grid, records, epoch, decided)
+    commits = Commits(store, grid, records, epoch, decided)
     last_commit = time.perf_counter()
     if len(pending):
         _log(
@@ -392,7 +505,6 @@ def full_pass(
     try:
         if len(pending):
             submit(pending)
-        queued: list[np.ndarray] = []
         for idx, metrics in batcher.results():
             succ = np.asarray(metrics["success"]).astype(np.uint8)
             full.flat[idx] = succ
@@ -401,19 +513,19 @@ def full_pass(
             report.steps += int(np.rint(np.asarray(metrics["t_stop"]) / fcfg.model_dt).sum())
             commits.add(idx, metrics)
             bar.update(len(idx))
+            if coarse:
+                coarse_seeds.add(idx, metrics)
             # the flood: neighbours of new disagreements (and, after a resume, of stored
             # full verdicts that the flood reaches)
             src = np.zeros(grid.shape, bool)
-            src.flat[idx[succ != averaged.flat[idx]]] = True
-            while src.any():
-                new = rule.spread(src, untrusted)
-                untrusted |= new
-                src = new & known & (full != averaged)
-                fresh = np.flatnonzero(new & ~known)
-                if fresh.size:
-                    queued.append(fresh)
-                    bar.total += fresh.size
+            src.flat[idx[succ != screen.flat[idx]]] = True
+            new = rule.spread(src, untrusted)
+            untrusted |= new
+            before = sum(q.size for q in queued)
+            grow(new)
+            seed_more()
             waiting = sum(q.size for q in queued)
+            bar.total += waiting - before
             if queued and (batcher.in_flight < workers or waiting >= batch):
                 submit(np.unique(np.concatenate(queued)))
                 queued.clear()
@@ -436,27 +548,48 @@ def full_pass(
             None,
             cfg.run.retries + 1,
             f"{len(batcher.failed)} full-model batches ({lost:,} points) failed "
-            f"{cfg.run.retries + 1} times ({causes}); the averaged pass and "
+            f"{cfg.run.retries + 1} times ({causes}); the screen's pass and "
             f"{int(known.sum()):,} full-model points are saved; run the same command to "
             "compute the rest",
         )
-    # every point decided: the final decided_by and done, chunk by chunk (done last)
+    # every point decided: the final decided_by (and certified) and done, chunk by chunk
     t = time.perf_counter()
     final = np.where(untrusted | known, FULL, AVERAGED).astype(np.uint8)
+    blocks = {"decided_by": final}
+    if coarse:
+        # the full model's points: their two steps agree or not; the screen's: checked at
+        # 2 x screen_dt (a difference made the point untrusted) or at one step only
+        certified = np.full(grid.shape, UNSET, np.uint8)
+        if coarse_seeds.check is not None:
+            certified[final != FULL] = 1
+        certified[final == FULL] = (full == screen)[final == FULL]
+        blocks["step_certified"] = certified
+        report.certified = int(np.count_nonzero(certified == 1))
+        report.unsettled = int(np.count_nonzero(certified == 0))
+        report.errors = coarse_seeds.errors
+        stored_cert = _read(g, "step_certified", grid, UNSET)
     for chunk, region in grid.iter_regions():
-        if np.all(done[region] == 1) and np.array_equal(commits.decided[region], final[region]):
+        if (
+            np.all(done[region] == 1)
+            and np.array_equal(commits.decided[region], final[region])
+            and (
+                not coarse or np.array_equal(stored_cert[region], blocks["step_certified"][region])
+            )
+        ):
             continue  # already final (a resumed run)
+        values = {k: v[region] for k, v in blocks.items()}
+        values[DONE] = np.ones(final[region].shape, np.uint8)
         with quiet_zarr():
             write_chunk_fenced(
-                store, grid.block_index(chunk), region,
-                {"decided_by": final[region], DONE: np.ones(final[region].shape, np.uint8)},
-                epoch, last=DONE, check=check_region,
+                store, grid.block_index(chunk), region, values, epoch, last=DONE,
+                check=check_region,
             )  # fmt: skip
         commits.commits += 1
     report.writes_s = commits.seconds + time.perf_counter() - t
     report.commits = commits.commits
     report.untrusted = int(final.sum())
-    report.disagree = int(np.count_nonzero((final == FULL) & (full != averaged)))
+    report.seeds = int(np.count_nonzero(seeded))
+    report.disagree = int(np.count_nonzero((final == FULL) & (full != screen)))
     report.wall_s = time.perf_counter() - t0
     return report
 
@@ -465,60 +598,29 @@ def _log(msg: str) -> None:
     print(msg, file=sys.stdout, flush=True)
 
 
-# -- status -------------------------------------------------------------------------------------
-
-
-def status_lines(g, grid: Grid, done: np.ndarray) -> list[str]:
-    """The multi-fidelity lines of `sweep status`: progress of each pass and how often the
-    full model changed the averaged verdict."""
-    averaged = _read(g, "success_averaged", grid, UNSET)
-    decided = _read(g, "decided_by", grid, UNSET)
-    success = _read(g, "success", grid, 0)
-    n = averaged.size
-    n_avg = int(np.count_nonzero(averaged != UNSET))
-    full = decided == FULL
-    n_full = int(full.sum())
-    changed = int(np.count_nonzero(full & (success != averaged)))
-    lines = [
-        f"averaged pass    {n_avg:,} / {n:,} points ({100 * n_avg / n:.1f} %), averaged_dt = "
-        f"{g.attrs.get('averaged_dt')} s",
-        f"full pass        {n_full:,} points decided by the full model "
-        f"({100 * n_full / n:.1f} % of the grid); it changed the averaged verdict at "
-        f"{changed:,} of them",
-    ]
-    if n_avg and not bool(np.all(done)):
-        lines.append("                 (the full pass is not finished: run `sweep run` again)")
-    return lines
-
-
-def saved_line(store: Path, grid: Grid) -> str:
-    """The line of an interrupted multi-fidelity run: what each pass has saved."""
-    try:
-        g = open_group(store)
-        averaged = _read(g, "success_averaged", grid, UNSET)
-        n_avg = sum(bool(np.all(averaged[r] != UNSET)) for _, r in grid.iter_regions())
-        n_full = int(np.count_nonzero(_read(g, "decided_by", grid, UNSET) == FULL))
-        done = _read(g, DONE, grid, 0)
-        n_done = sum(bool(np.all(done[r] == 1)) for _, r in grid.iter_regions())
-    except Exception:
-        n_avg = n_full = n_done = 0
-    return (
-        f"interrupted: averaged pass {n_avg} of {grid.n_chunks} chunks saved, {n_full:,} "
-        f"full-model points saved, {n_done} of {grid.n_chunks} chunks final; run the same "
-        "command to resume"
-    )
-
-
 def layout(cfg: Config, records: Records) -> Layout:
-    """The layout of a multi-fidelity store: the metric records, then the variables of
-    MULTIFIDELITY_VARIABLES with ``decided_by`` completed by the full pass."""
+    """The layout of a multi-fidelity store: the metric records, then the screen's variables
+    (``variables``) with ``decided_by`` completed by the full pass."""
     screen, decider = (K.MODELS[f] for f in cfg.model.forms)
-    attrs = {
-        "model_form": f"multifidelity: {screen.label} where trusted, {decider.label} elsewhere",
-        "dt": cfg.integrator.dt,
-        "averaged_dt": cfg.integrator.averaged_dt,
-    }
-    return Layout(records.metrics, dict(MULTIFIDELITY_VARIABLES), attrs, later="decided_by")
+    if cfg.coarse_screen:
+        mf = cfg.multifidelity
+        attrs = {
+            "model_form": f"multifidelity: {screen.label} at screen_dt = {cfg.screen_dt:g} s "
+            f"where trusted, at dt = {cfg.integrator.dt:g} s elsewhere",
+            "dt": cfg.integrator.dt,
+            "screen": "coarse",
+            "screen_dt": cfg.screen_dt,
+            "step_check": mf.step_check,
+            "pilot_fraction": mf.pilot_fraction,
+            "margin_quantile": mf.margin_quantile,
+        }
+    else:
+        attrs = {
+            "model_form": f"multifidelity: {screen.label} where trusted, {decider.label} elsewhere",
+            "dt": cfg.integrator.dt,
+            "averaged_dt": cfg.integrator.averaged_dt,
+        }
+    return Layout(records.metrics, variables(cfg), attrs, later="decided_by")
 
 
 #: `sweep run` of model.kind = "multifidelity"

@@ -451,6 +451,7 @@ def test_a_finished_read_only_store_has_nothing_to_do(
 #: committed at once (checkpoint_s = 0), so a kill in that pass leaves full-model points saved
 MF = (
     "--set", "model.kind='multifidelity'", "--set", "multifidelity.checkpoint_s=0",
+    "--set", "multifidelity.pilot_fraction=0.3", "--set", "multifidelity.margin_quantile=0.9",
     "--set", "multifidelity.batch_points=16", "--set", "run.retry_backoff=0.5",
 )  # fmt: skip
 
@@ -470,7 +471,7 @@ def _sigkill(proc) -> None:
 
 
 def test_a_multifidelity_run_killed_in_either_pass_resumes_to_the_undisturbed_store(work, tmp_path):
-    """SIGKILL of the process group once 8 chunks of the averaged pass are committed; the
+    """SIGKILL of the process group once 8 chunks of the coarse screen's pass are committed; the
     resume, SIGKILLed again once the full pass has committed full-model points; the last
     resume (whose first full-model batch fails once and is retried) computes only the
     full-model points not saved, and the store equals an undisturbed multi-fidelity run of
@@ -496,19 +497,19 @@ def test_a_multifidelity_run_killed_in_either_pass_resumes_to_the_undisturbed_st
     args = ("run", "small.toml", *MF, "-o", store.name, "-q")
 
     proc = start_sweep(*args, cwd=tmp_path, log=tmp_path / "run0.log", extra_env=slow)
-    wait_for(lambda: _chunk_files(store, "success_averaged") >= 8, 180, "8 averaged chunks", proc)
+    wait_for(lambda: _chunk_files(store, "success_screen") >= 8, 180, "8 screen chunks", proc)
     _sigkill(proc)
-    n_avg = _chunk_files(store, "success_averaged")
+    n_avg = _chunk_files(store, "success_screen")
     assert 8 <= n_avg < N_CHUNKS and _chunk_files(store, "decided_by") == 0
 
     proc = start_sweep(*args, cwd=tmp_path, log=tmp_path / "run1.log", extra_env=slow)
     wait_for(lambda: _chunk_files(store, "decided_by") >= 2, 240, "full-model commits", proc)
     _sigkill(proc)
     out = (tmp_path / "run1.log").read_text()
-    # the averaged chunks committed before the first kill were not computed again (a chunk
-    # whose commit was cut before its success_averaged file is not proven: computed again)
+    # the screen chunks committed before the first kill were not computed again (a chunk
+    # whose commit was cut before its success_screen file is not proven: computed again)
     assert f"({n_avg} already done); computing {N_CHUNKS - n_avg} chunks" in out, out
-    assert _chunk_files(store, "success_averaged") == N_CHUNKS
+    assert _chunk_files(store, "success_screen") == N_CHUNKS
     assert _chunk_files(store, "done") == 0  # killed before the final commits
     saved = int((xr.open_zarr(store, mask_and_scale=False)["decided_by"].values == 1).sum())
     assert 0 < saved < untrusted
@@ -526,7 +527,7 @@ def test_a_multifidelity_run_killed_in_either_pass_resumes_to_the_undisturbed_st
         r"injected transient I/O error in a batch\); retry 1 of 2 in 0.5 s"
     )
     assert re.search(retried, r.stdout), r.stdout
-    assert "computing" not in r.stdout, r.stdout  # no averaged chunk left to compute
+    assert "computing" not in r.stdout, r.stdout  # no screen chunk left to compute
     assert f"untrusted points ({saved:,} already in the store)" in r.stdout, r.stdout
     assert f"{untrusted - saved:,} computed now" in r.stdout, r.stdout
     a = xr.open_zarr(store, mask_and_scale=False)

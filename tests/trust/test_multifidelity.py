@@ -30,7 +30,10 @@ from tests._cli import sweep as sweep_cli
 from tests._configs import small_sweep
 from tests._contract import Case, StoreContract, assert_same_store, chunk_files
 
-CONFIG = small_sweep("multifidelity", t_end=6.0, chunk_points=60)
+#: the averaged screen (the coarse one: tests/trust/test_coarse_screen.py)
+CONFIG = small_sweep(
+    "multifidelity", t_end=6.0, chunk_points=60, extra='[multifidelity]\nscreen = "averaged"\n'
+)
 
 
 @pytest.fixture(scope="module")

@@ -9,9 +9,10 @@ trajectory never looks at any other trajectory (``kernels._loop``), so its metri
 independent of the batch it shares and of how that batch is compacted.
 
 The compiled programs (``_init``, ``_advance``, ``_advance_all``, ``_take_lanes``,
-``_trajectory``, ``_loop_trajectory``) take the spec's ``Program`` as their static argument:
-one program per model, law, tableau, dt and metric records (and chunk width), whatever the
-rig, gains, thresholds or horizon.
+``_trajectory``, ``_loop_trajectory``) take the spec's ``Program`` as their static argument
+and the step dt as a runtime one (``Spec.step``): one program per model, law, tableau and
+metric records (and chunk width), whatever the step, rig, gains, thresholds or horizon (a
+multi-fidelity sweep's steps share it).
 """
 
 from __future__ import annotations
@@ -55,10 +56,16 @@ from ._spec import (
 __all__ = ["integrate_metrics", "integrate_trajectory", "trajectory_series"]
 
 
+def _stepped(prog: Program, dt) -> Program:
+    """The program with its runtime step (a traced scalar) in place of the static None."""
+    return prog._replace(dt=dt)
+
+
 @partial(jax.jit, static_argnames=("prog",))
-def _init(prog: Program, y0, inputs: Inputs, n_valid, loop: Loop | None = None) -> Carry:
+def _init(prog: Program, dt, y0, inputs: Inputs, n_valid, loop: Loop | None = None) -> Carry:
     """The carry at t = 0; lanes from n_valid on (padding) start inactive; ``loop`` (a
     batched Loop, or None for the ideal loop) rides in it."""
+    prog = _stepped(prog, dt)
     c = init_carry(prog, internal(prog.model, y0), inputs, loop)
     active = c.core.active & (jnp.arange(c.core.active.shape[-1]) < n_valid)
     return c._replace(core=c.core._replace(active=active))
@@ -73,7 +80,7 @@ def _lanes(tree, start, width: int):
 
 
 @partial(jax.jit, static_argnames=("prog", "block"), donate_argnames=("carry",))
-def _advance(prog: Program, block: tuple[int, int], inputs: Inputs, carry: Carry, window):
+def _advance(prog: Program, block: tuple[int, int], dt, inputs: Inputs, carry: Carry, window):
     """Steps n_start..n_stop-1 of the first n_blocks blocks, ``window`` = (n_start, n_stop,
     n_blocks), block by block; ``block`` = (width, unroll): ``width`` lanes per block,
     ``unroll`` steps per loop iteration. A block leaves the loop as soon as none of its
@@ -81,6 +88,7 @@ def _advance(prog: Program, block: tuple[int, int], inputs: Inputs, carry: Carry
     shape."""
     width, unroll = block
     n_start, n_stop, n_blocks = window
+    prog = _stepped(prog, dt)
 
     def run_block(b, carry):
         start = b * width
@@ -115,8 +123,9 @@ def _advance(prog: Program, block: tuple[int, int], inputs: Inputs, carry: Carry
 
 
 @partial(jax.jit, static_argnames=("prog", "n_steps"))
-def _advance_all(prog: Program, n_steps: int, inputs: Inputs, carry: Carry) -> Carry:
+def _advance_all(prog: Program, n_steps: int, dt, inputs: Inputs, carry: Carry) -> Carry:
     """All n_steps steps for every trajectory, no early exit (the reference path)."""
+    prog = _stepped(prog, dt)
 
     def body(n, c):
         return step(prog, inputs, n, c)
@@ -246,11 +255,11 @@ def integrate_metrics(
         pad = np.zeros(B - n_points, dtype=int)  # copies of trajectory 0, dropped at the end
         sel = np.concatenate([np.arange(n_points), pad])
         y0, lanes, lp = _take_lanes((y0, lanes, lp), sel)
-    prog = spec.program
-    carry = _init(prog, y0, lanes, jnp.int32(n_points), lp)
+    prog, dt = spec.program, spec.step(dtype)
+    carry = _init(prog, dt, y0, lanes, jnp.int32(n_points), lp)
     lanes = lanes._replace(s0=None)  # read at t = 0 only: the steps' programs do not take it
     if not schedule.early_exit:
-        return _finish(_advance_all(prog, n_steps, lanes, carry), records, n_points)
+        return _finish(_advance_all(prog, n_steps, dt, lanes, carry), records, n_points)
 
     block = (width, schedule.steps_per_iteration)
     trees = (lanes, carry)
@@ -262,7 +271,7 @@ def integrate_metrics(
         n_stop = min(n + segment_steps, n_steps)
         lanes, carry = trees
         window = (jnp.int32(n), jnp.int32(n_stop), jnp.int32(n_blocks))
-        carry = _advance(prog, block, lanes, carry, window)
+        carry = _advance(prog, block, dt, lanes, carry, window)
         trees = (lanes, carry)
         n = n_stop
         active = np.asarray(carry.core.active)
@@ -285,9 +294,10 @@ def integrate_metrics(
 
 
 @partial(jax.jit, static_argnames=("prog", "save_every", "n_saves"))
-def _trajectory(prog: Program, save_every: int, n_saves: int, y0, p, g):
+def _trajectory(prog: Program, save_every: int, n_saves: int, dt, y0, p, g):
     """The ideal loop from y0 (n_state,), the state after every save_every steps."""
     dtype = y0.dtype
+    prog = _stepped(prog, dt)
 
     def inner(k, carry):
         n, y = carry
@@ -307,9 +317,10 @@ _NEVER_STOP = Thresholds(s_reach=2.0, s_hold=-2.0, e_floor=0.0, phi_max=math.inf
 
 
 @partial(jax.jit, static_argnames=("prog", "save_every", "n_saves"))
-def _loop_trajectory(prog: Program, save_every: int, n_saves: int, y0, inputs: Inputs, loop):
+def _loop_trajectory(prog: Program, save_every: int, n_saves: int, dt, y0, inputs: Inputs, loop):
     """A batch of one trajectory of the realistic loop, never stopped: (states, currents)
     at every save, the currents being the ones the plant carries there."""
+    static, prog = prog, _stepped(prog, dt)  # _init takes the static one
 
     def inner(n, c):
         return step(prog, inputs, n, c)
@@ -320,7 +331,7 @@ def _loop_trajectory(prog: Program, save_every: int, n_saves: int, y0, inputs: I
         core = c.core
         return (k + 1, c), (stacked(core.y)[:, 0], jnp.stack([core.i1[0], core.i2[0]]))
 
-    c = _init(prog, y0[:, None], inputs, jnp.int32(1), loop)
+    c = _init(static, dt, y0[:, None], inputs, jnp.int32(1), loop)
     i0 = jnp.stack([c.core.i1[0], c.core.i2[0]])
     _, (ys, cs) = jax.lax.scan(outer, (jnp.int32(0), c), None, length=n_saves)
     return jnp.concatenate([y0[None], ys], axis=0), jnp.concatenate([i0[None], cs], axis=0)
@@ -386,10 +397,10 @@ def integrate_trajectory(
     t = np.arange(n_saves + 1) * (save_every * spec.dt)
     controller = spec.controller
     g = controller.limit(controller.gains_of(inputs.gains))  # as integrate_metrics' loop
-    prog = spec.program._replace(metrics=())
+    prog, dt = spec.program._replace(metrics=()), spec.step(dtype)
     lp = loop_inputs(spec.model, loop, 1, dtype)
     if lp is None and inputs.kick is None:
-        ys = np.asarray(_trajectory(prog, save_every, n_saves, y0, inputs.params, g))
+        ys = np.asarray(_trajectory(prog, save_every, n_saves, dt, y0, inputs.params, g))
         currents = None
         if save.currents:
             currents = np.asarray(_law_currents(prog, jnp.asarray(t), ys, inputs.params, g))
@@ -398,7 +409,7 @@ def integrate_trajectory(
     g = batch_tree(g, 1, dtype)
     th = batch_tree(_NEVER_STOP, 1, dtype)
     kick = kick_lanes(spec.model, inputs.kick, 1, dtype)
-    ys, cs = _loop_trajectory(prog, save_every, n_saves, y0, Inputs(p, g, th, kick), lp)
+    ys, cs = _loop_trajectory(prog, save_every, n_saves, dt, y0, Inputs(p, g, th, kick), lp)
     return Trajectory(t, np.asarray(ys), np.asarray(cs))
 
 

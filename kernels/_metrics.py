@@ -54,7 +54,7 @@ class Step(NamedTuple):
 
     t_prev: Any  #: time of the state before the step, s (array, or 0.0 at init)
     t: Any  #: time of the new state, s
-    dt: float  #: step, s (a Python float: a constant of the compiled loop)
+    dt: Any  #: step, s (a 0-d array: a runtime argument of the compiled loop)
     E: Any  #: trace of the energy matrix (9) of the new state, rad^2/s^2
     P: Any  #: energy distribution (13), unitless
     Q: Any  #: coherency index (23), unitless

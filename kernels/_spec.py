@@ -17,6 +17,7 @@ from typing import Any, NamedTuple
 import numpy as np
 
 from ._control import Controller
+from ._lazy import jnp
 from ._metrics import METRICS, Metric
 from ._models import Model
 from ._params import ArrayLike, ModelParams
@@ -117,15 +118,17 @@ def metric_records(metrics: Sequence[Metric | str] | None) -> tuple[Metric, ...]
 
 
 class Program(NamedTuple):
-    """The static argument of the compiled programs: what one step computes. The horizon
-    and the dtype are not part of it (the number of steps is a runtime value or a static
-    argument of its own, the arrays carry their dtype), so a new t_end compiles no new step.
+    """The static argument of the compiled programs: what one step computes. The horizon,
+    the step and the dtype are not part of it (the number of steps is a runtime value or a
+    static argument of its own, the step a runtime scalar, ``Spec.step``, the arrays carry
+    their dtype), so a new t_end or dt compiles no new step. ``dt`` is None in the static
+    key; inside a compiled program it holds the traced step.
     """
 
     model: Model
     controller: Controller
     tableau: ButcherTableau
-    dt: float
+    dt: Any
     metrics: tuple[Metric, ...]
 
 
@@ -185,8 +188,14 @@ class Spec:
 
     @property
     def program(self) -> Program:
-        """The static argument of the compiled programs (the step, without the horizon)."""
-        return Program(self.model, self.controller, self.tableau, self.dt, self.metrics)
+        """The static argument of the compiled programs (what a step computes, without the
+        horizon and the step itself)."""
+        return Program(self.model, self.controller, self.tableau, None, self.metrics)
+
+    def step(self, dtype):
+        """The step dt (s) as the compiled programs' runtime argument: a 0-d array of the
+        computation's dtype."""
+        return jnp.asarray(self.dt, dtype)
 
 
 class Schedule(NamedTuple):

@@ -90,9 +90,22 @@ class Batcher:
     cause; ``failed_points``: batch -> its number of points), the others go on.
     """
 
-    def __init__(self, client, cfg: Config, records: Records, batch: int, label: str = "batches"):
+    def __init__(
+        self,
+        client,
+        cfg: Config,
+        records: Records,
+        batch: int,
+        label: str = "batches",
+        *,
+        whole: bool = False,
+    ):
         from .jobs import Tasks
 
+        #: every batch padded to ``batch`` lanes: one compiled shape (the chunks' own, where
+        #: batch is their capacity); dead lanes at the end fill whole blocks, which the
+        #: early-exit loop leaves at once
+        self.whole = whole
         self.client = client
         self.cfg = cfg
         self.blob = pack(records)
@@ -137,7 +150,8 @@ class Batcher:
         bounds = np.linspace(0, n, n_batches + 1).round().astype(int)
         for a, b in itertools.pairwise(bounds):
             part = {k: np.asarray(v)[a:b] for k, v in points.items()}
-            self._jobs[self._n] = (part, pad_width(b - a, self.batch), np.asarray(index)[a:b])
+            width = max(self.batch, b - a) if self.whole else pad_width(b - a, self.batch)
+            self._jobs[self._n] = (part, width, np.asarray(index)[a:b])
             self.tasks.add(self._n)
             self._n += 1
         return n_batches

@@ -50,16 +50,23 @@ class Commits:
         self.idx.append(np.asarray(idx))
         self.values.append(metrics)
 
-    def flush(self) -> None:
+    def flush(self, final=None) -> set[int]:
         """Commit every buffered result: per touched chunk, its metric blocks with the full
-        values at those points and ``decided_by`` = full there (renamed last)."""
+        values at those points and ``decided_by`` = full there (renamed last); returns the
+        chunks committed.
+
+        ``final``: ``final(region) -> blocks`` of the chunk's final commit (its final
+        ``decided_by``, ``done``, ...), written in the same commit, ``done`` last: the last
+        results and the end of the pass in one write per chunk.
+        """
         if not self.idx:
-            return
+            return set()
         t = time.perf_counter()
         idx = np.concatenate(self.idx)
         vals = {k: np.concatenate([v[k] for v in self.values]) for k in self.values[0]}
         g = open_group(self.store)
         grid = self.grid
+        done: set[int] = set()
         for chunk, region, local, sel in flat_to_chunks(grid, idx):
             blocks: dict[str, np.ndarray] = {}
             with quiet_zarr():
@@ -70,15 +77,21 @@ class Commits:
                 decided = np.array(self.decided[region], dtype=np.uint8)
                 decided[local] = FULL
                 blocks["decided_by"] = decided
+                last = "decided_by"
+                if final is not None:
+                    blocks.update(final(region))
+                    decided, last = blocks["decided_by"], "done"
                 write_chunk_fenced(
                     self.store, grid.block_index(chunk), region, blocks, self.epoch,
-                    last="decided_by", check=check_region,
+                    last=last, check=check_region,
                 )  # fmt: skip
             self.decided[region] = decided
             self.commits += 1
+            done.add(chunk)
         self.idx.clear()
         self.values.clear()
         self.seconds += time.perf_counter() - t
+        return done
 
 
 __all__ = ["FULL", "Commits", "flat_to_chunks"]

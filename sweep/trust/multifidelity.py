@@ -482,7 +482,10 @@ def full_pass(
     mf = cfg.multifidelity
     batch = mf.batch_points or grid.capacity
     every = mf.checkpoint_s
-    batcher = Batcher(client, fcfg, records, batch, label="sweep run: full model")
+    # padded to the chunk capacity where the batches are that wide: the chunk programs serve
+    # them (the coarse screen's, whose step is a runtime argument), no other shape compiles
+    whole = batch == grid.capacity and cfg.integrator.early_exit
+    batcher = Batcher(client, fcfg, records, batch, label="sweep run: full model", whole=whole)
     workers = batcher.workers
     commits = Commits(store, grid, records, epoch, decided)
     last_commit = time.perf_counter()
@@ -540,8 +543,8 @@ def full_pass(
         raise
     finally:
         bar.close()
-    commits.flush()
     if batcher.failed:
+        commits.flush()
         lost = sum(batcher.failed_points.values())
         causes = "; ".join(f"batch {b}: {why}" for b, why in sorted(batcher.failed.items())[:3])
         raise ChunksFailed(
@@ -552,8 +555,8 @@ def full_pass(
             f"{int(known.sum()):,} full-model points are saved; run the same command to "
             "compute the rest",
         )
-    # every point decided: the final decided_by (and certified) and done, chunk by chunk
-    t = time.perf_counter()
+    # every point decided: the final decided_by (and step_certified) and done, chunk by
+    # chunk, done last; a chunk with results still buffered gets them in the same commit
     final = np.where(untrusted | known, FULL, AVERAGED).astype(np.uint8)
     blocks = {"decided_by": final}
     if coarse:
@@ -568,7 +571,17 @@ def full_pass(
         report.unsettled = int(np.count_nonzero(certified == 0))
         report.errors = coarse_seeds.errors
         stored_cert = _read(g, "step_certified", grid, UNSET)
+
+    def final_blocks(region) -> dict[str, np.ndarray]:
+        values = {k: v[region] for k, v in blocks.items()}
+        values[DONE] = np.ones(final[region].shape, np.uint8)
+        return values
+
+    finished = commits.flush(final=final_blocks)
+    t = time.perf_counter()  # (the flush counts its own time)
     for chunk, region in grid.iter_regions():
+        if chunk in finished:
+            continue
         if (
             np.all(done[region] == 1)
             and np.array_equal(commits.decided[region], final[region])
@@ -577,11 +590,9 @@ def full_pass(
             )
         ):
             continue  # already final (a resumed run)
-        values = {k: v[region] for k, v in blocks.items()}
-        values[DONE] = np.ones(final[region].shape, np.uint8)
         with quiet_zarr():
             write_chunk_fenced(
-                store, grid.block_index(chunk), region, values, epoch, last=DONE,
+                store, grid.block_index(chunk), region, final_blocks(region), epoch, last=DONE,
                 check=check_region,
             )  # fmt: skip
         commits.commits += 1

@@ -88,6 +88,10 @@ class BasinMap:
     #: (lo, hi) of a probability's 95 % interval along x (1-D maps of success_prob): the
     #: stored Wilson interval, or the pooled one over the reduced points (sweep.engine.lanes)
     band: tuple[xr.DataArray, xr.DataArray] | None = None
+    #: bool, same dims as ``data``: a cell holding a point whose label is not certified at
+    #: two steps (a coarse-screen multi-fidelity store's step_certified != 1); None: no such
+    #: variable
+    uncertified: xr.DataArray | None = None
 
 
 def _check_var(ds: xr.Dataset, var: str) -> None:
@@ -229,12 +233,17 @@ def basin_map(
             k = (data * trials).round()
             lo, hi = wilson(k.values, np.maximum(trials.values, 1))
             band = (k.copy(data=lo).where(any_done), k.copy(data=hi).where(any_done))
+    uncertified = None
+    if "step_certified" in ds.data_vars and var != "step_certified":
+        cert = ds["step_certified"].sel(picks, method="nearest") if picks else ds["step_certified"]
+        flagged = ((cert != 1) & keep_mask).astype(np.float64)
+        uncertified = to_map(flagged, "max") > 0
     single = {d: float(np.ravel(ds[d].values)[0]) for d in ds.dims if ds.sizes[d] == 1}
     fixed = {d: selected.get(d, single.get(d)) for d in ds.dims if d in selected or d in single}
     return BasinMap(
         data, any_done, x, y, var, reduced, selected, n_missing, asked=picks,
         only_success=only, fixed=fixed, reduced_sizes={d: int(ds.sizes[d]) for d in reduced},
-        band=band,
+        band=band, uncertified=uncertified,
     )  # fmt: skip
 
 

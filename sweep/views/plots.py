@@ -15,7 +15,7 @@ import numpy as np
 import xarray as xr
 from matplotlib.colors import ListedColormap
 from matplotlib.figure import Figure
-from matplotlib.patches import Patch
+from matplotlib.patches import Patch, Rectangle
 
 from .labels import axis_label, pi_axis, with_units, wrap_label
 from .maps import BasinMap, is_angle_dim, is_boolean, is_code, is_fraction, map_title
@@ -137,9 +137,25 @@ def _draw_map(ds, ax, m: BasinMap, kw: dict, *, empty: str):
         white = ListedColormap(["white"])
         ax.pcolormesh(xe, ye, np.ma.masked_where(~not_done, not_done), cmap=white, shading="flat")
         handles.append(Patch(facecolor="white", edgecolor="0.5", label="not done"))
+    if m.uncertified is not None and m.uncertified.values.any():
+        _hatch(ax, xe, ye, m.uncertified.values)
+        handles.append(
+            Patch(facecolor="none", edgecolor="0.15", hatch="////", label="not certified")
+        )
     _format_axis(ds, ax, m.x, "x", xv)
     _format_axis(ds, ax, m.y, "y", yv)
     return mesh, handles
+
+
+def _hatch(ax, xe, ye, cells: np.ndarray) -> None:
+    """Hatch the cells (bool, shape (len(ye) - 1, len(xe) - 1)) over the map."""
+    for j, i in zip(*np.nonzero(cells), strict=True):
+        ax.add_patch(
+            Rectangle(
+                (xe[i], ye[j]), xe[i + 1] - xe[i], ye[j + 1] - ye[j], fill=False, hatch="////",
+                edgecolor="0.15", lw=0,
+            )
+        )  # fmt: skip
 
 
 def _grid_shape(n: int) -> tuple[int, int]:

@@ -383,3 +383,32 @@ def test_control_law_values(small):
     assert (float(i1), float(i2)) == pytest.approx((0.0, c))
     i1, i2 = K.Controller("none").currents(10.0, obs, g, p)
     assert float(i1) == 0.0 and float(i2) == 0.0
+
+
+def test_one_compiled_program_serves_every_step(caplog):
+    """The step is a runtime argument of the compiled loop (a multi-fidelity sweep's
+    coarse screen, its step check and the full pass share one program): integrating at
+    other steps compiles nothing new, and each step gives its own trajectory."""
+    import logging
+
+    p = K.model_params(K.PRESETS["small"], 1e-3)
+    n = 24
+    y0 = K.state_from_epd(np.full(n, 20.0), np.zeros(n), np.linspace(0, 6, n), 0.0, p.Omega)
+    inputs = K.Inputs(p, K.Gains(i0=0.35, eta=0.2))
+    law = K.Controller("feedback_decay")
+    out = {1e-3: K.integrate_metrics(K.Spec(K.FULL, law, dt=1e-3, t_end=2.0), y0, inputs)}
+    jax.config.update("jax_log_compiles", True)
+    try:
+        with caplog.at_level(logging.WARNING):
+            for dt in (4e-3, 2e-3):
+                spec = K.Spec(K.FULL, law, dt=dt, t_end=2.0)
+                out[dt] = K.integrate_metrics(spec, y0, inputs)
+    finally:
+        jax.config.update("jax_log_compiles", False)
+    compiled = [r.getMessage() for r in caplog.records if "Compiling jit(_" in r.getMessage()]
+    assert compiled == [], compiled
+    assert not np.array_equal(out[1e-3]["P_min"], out[4e-3]["P_min"])
+    # each step's own arithmetic: the 2 ms run lies between, closer to the 1 ms one (RK4)
+    e4 = np.abs(out[4e-3]["P_end"] - out[1e-3]["P_end"]).max()
+    e2 = np.abs(out[2e-3]["P_end"] - out[1e-3]["P_end"]).max()
+    assert e2 < e4

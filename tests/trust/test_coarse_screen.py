@@ -200,3 +200,32 @@ def test_screen_config_errors_and_fingerprints(work):
     coarse = load_config("configs/default.toml", base)
     other = load_config("configs/default.toml", [*base, "multifidelity.pilot_fraction=0.5"])
     assert len({coarse.fingerprint(), other.fingerprint(), AVERAGED_DEFAULT_SHA256}) == 3
+
+
+def test_maps_hatch_the_cells_that_hold_an_uncertified_point(stores):
+    """`sweep plot` of a coarse-screen store hatches every cell with a point whose label
+    changed between its two steps, and only those."""
+    from matplotlib.patches import Rectangle
+
+    from sweep.store import open_store
+    from sweep.views.maps import basin_map
+    from sweep.views.plots import basin_map_figure
+
+    ds = open_store(stores["mf"])
+    cert = ds["step_certified"].values
+    m = basin_map(ds, x="E0", y="Delta0")
+    expected = (cert != 1).any(axis=(1, 3, 4)).T  # (Delta0, E0): any point of P0, i0, eta
+    np.testing.assert_array_equal(m.uncertified.values, expected)
+    assert expected.any() or not (cert == 0).any()
+    fig = basin_map_figure(ds, m)
+    hatched = [
+        p for ax in fig.axes for p in ax.patches if isinstance(p, Rectangle) and p.get_hatch()
+    ]
+    assert len(hatched) == int(expected.sum())
+    labels = [t.get_text() for leg in fig.legends for t in leg.get_texts()]
+    labels += [
+        t.get_text() for ax in fig.axes if ax.get_legend() for t in ax.get_legend().get_texts()
+    ]
+    assert ("not certified" in labels) == bool(expected.any())
+    m2 = basin_map(ds, var="step_certified", x="E0", y="Delta0")
+    assert m2.uncertified is None  # the variable itself is not hatched over

@@ -293,9 +293,11 @@ def integrate_metrics(
 # -- one saved trajectory ------------------------------------------------------------------
 
 
-@partial(jax.jit, static_argnames=("prog", "save_every", "n_saves"))
-def _trajectory(prog: Program, save_every: int, n_saves: int, dt, y0, p, g):
-    """The ideal loop from y0 (n_state,), the state after every save_every steps."""
+@partial(jax.jit, static_argnames=("prog", "saves"))
+def _trajectory(prog: Program, saves: tuple[int, int], dt, y0, p, g):
+    """The ideal loop from y0 (n_state,), the state after every save_every steps (``saves`` =
+    (save_every, n_saves))."""
+    save_every, n_saves = saves
     dtype = y0.dtype
     prog = _stepped(prog, dt)
 
@@ -316,10 +318,12 @@ def _trajectory(prog: Program, save_every: int, n_saves: int, dt, y0, p, g):
 _NEVER_STOP = Thresholds(s_reach=2.0, s_hold=-2.0, e_floor=0.0, phi_max=math.inf, p_singular=2.0)
 
 
-@partial(jax.jit, static_argnames=("prog", "save_every", "n_saves"))
-def _loop_trajectory(prog: Program, save_every: int, n_saves: int, dt, y0, inputs: Inputs, loop):
+@partial(jax.jit, static_argnames=("prog", "saves"))
+def _loop_trajectory(prog: Program, saves: tuple[int, int], dt, y0, inputs: Inputs, loop):
     """A batch of one trajectory of the realistic loop, never stopped: (states, currents)
-    at every save, the currents being the ones the plant carries there."""
+    at every save (``saves`` = (save_every, n_saves)), the currents being the ones the plant
+    carries there."""
+    save_every, n_saves = saves
     static, prog = prog, _stepped(prog, dt)  # _init takes the static one
 
     def inner(n, c):
@@ -400,7 +404,7 @@ def integrate_trajectory(
     prog, dt = spec.program._replace(metrics=()), spec.step(dtype)
     lp = loop_inputs(spec.model, loop, 1, dtype)
     if lp is None and inputs.kick is None:
-        ys = np.asarray(_trajectory(prog, save_every, n_saves, dt, y0, inputs.params, g))
+        ys = np.asarray(_trajectory(prog, (save_every, n_saves), dt, y0, inputs.params, g))
         currents = None
         if save.currents:
             currents = np.asarray(_law_currents(prog, jnp.asarray(t), ys, inputs.params, g))
@@ -409,7 +413,7 @@ def integrate_trajectory(
     g = batch_tree(g, 1, dtype)
     th = batch_tree(_NEVER_STOP, 1, dtype)
     kick = kick_lanes(spec.model, inputs.kick, 1, dtype)
-    ys, cs = _loop_trajectory(prog, save_every, n_saves, dt, y0, Inputs(p, g, th, kick), lp)
+    ys, cs = _loop_trajectory(prog, (save_every, n_saves), dt, y0, Inputs(p, g, th, kick), lp)
     return Trajectory(t, np.asarray(ys), np.asarray(cs))
 
 

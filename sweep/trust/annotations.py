@@ -244,7 +244,7 @@ def annotation_lines(g, grid=None) -> list[str]:
     """The `sweep status` lines of a store's annotations: certification and refinements
     (``grid``: the store's; chunks that cannot be read are counted apart)."""
     out = []
-    if "certified" in g and "success_screen" not in g:  # a coarse screen's: its own lines
+    if "certified" in g:
         if grid is None:
             c, bad = np.asarray(g["certified"][...]), []
         else:

@@ -2,7 +2,8 @@
 
 Every done point (or a seeded random fraction of them) is computed again twice, with the
 model's step halved (``integrator.dt`` for the full model, ``integrator.averaged_dt`` for the
-averaged one; a multi-fidelity store's points with the model that decided them) and with
+averaged one; a multi-fidelity store's points with the model and step that decided them:
+the coarse screen's at screen_dt / 2, the full model's at integrator.dt / 2) and with
 ``model.friction_eps`` halved, on Dask workers in dense batches. A point is *certified* when
 its ``success`` is the same in both; the store gains two annotation variables:
 
@@ -22,8 +23,6 @@ from dataclasses import dataclass, field
 from pathlib import Path
 
 import numpy as np
-
-import kernels as K
 
 from ..config import MULTIFIDELITY, Config, ConfigError, study_dims
 from .basins import percent, share
@@ -106,16 +105,16 @@ def _draw_index(dims, shape, coords_idx) -> np.ndarray:
     return flat.astype(np.uint32)
 
 
-def _variants(cfg: Config, kind: str) -> dict[str, Config]:
-    """The two recomputation configs of a model kind: its step halved (the [integrator] key
-    its record names) and friction_eps halved."""
-    key = K.MODELS[cfg.model.form_of(kind)].step
-    step_key = f"integrator.{key}"
-    step = getattr(cfg.integrator, key)
+def _variants(base: Config) -> dict[str, Config]:
+    """The two recomputation configs of the config that computed a point: its own step
+    halved (the [integrator] key of its model's record: integrator.dt at the coarse screen's
+    screen_dt gives screen_dt / 2) and friction_eps halved."""
+    key = base.model_dt_key
+    kind = base.model.kind
     return {
-        "dt/2": cfg.with_model(kind, **{step_key: step / 2}),
-        "friction_eps/2": cfg.with_model(
-            kind, **{"model.friction_eps": cfg.model.friction_eps / 2}
+        "dt/2": base.with_model(kind, **{f"integrator.{key}": base.model_dt / 2}),
+        "friction_eps/2": base.with_model(
+            kind, **{"model.friction_eps": base.model.friction_eps / 2}
         ),
     }
 
@@ -164,12 +163,6 @@ def run_certify(
     info, cfg, g = open_sweep_store(store)
     if info.attrs.get("product") == "compare":
         raise ConfigError(f"store {str(store)!r} is a `sweep compare` store; certify a sweep")
-    if cfg.coarse_screen:
-        raise ConfigError(
-            f"store {str(store)!r} is a multi-fidelity sweep with the coarse screen: its "
-            "`step_certified` already says which points kept their label at two steps (`sweep "
-            "status`); certify a sweep of model.kind = 'full' for dt/2 and friction_eps/2"
-        )
     # [realism] on the nominal rig too: its sensor runs at realism.daq_period whatever the
     # step, and each point's noise is keyed by its grid index, so dt/2 changes the numerics only
     require_nominal(cfg, "sweep certify", store, realism=True)
@@ -187,12 +180,17 @@ def run_certify(
             raise ConfigError(f"store {str(store)!r} has no computed point yet; run `sweep run`")
         t_reach = t_reach.astype(np.float64)
         idx = _select(done, fraction, seed)
-        if cfg.model.kind == MULTIFIDELITY:  # each point with the model that decided it
+        if cfg.model.kind == MULTIFIDELITY:  # each point with the model and step that decided it
+            from .multifidelity import screen_config
+
             decided = _read(g, grid, ("decided_by", 255))[0][0].reshape(-1)[idx]
-            screen, decider = cfg.model.kinds
-            kinds = {decider: decided == 1, screen: decided != 1}
+            role = "coarse screen" if cfg.coarse_screen else cfg.model.kinds[0]
+            bases = {
+                "full": (cfg.with_model(cfg.model.kinds[-1]), decided == 1),
+                role: (screen_config(cfg), decided != 1),
+            }
         else:
-            kinds = {cfg.model.kind: np.ones(idx.size, bool)}
+            bases = {cfg.model.kind: (cfg, np.ones(idx.size, bool))}
         coords_idx = np.unravel_index(idx, success.shape)
         points = {d: coords[d][c] for d, c in zip(dims, coords_idx, strict=True)}
         draw = _draw_index(dims, success.shape, coords_idx)
@@ -202,11 +200,11 @@ def run_certify(
         records = Records.from_config(cfg)
         batch = int(np.prod(info.chunks))
         with worker_client(workers, scheduler, client, cfg) as client:
-            for kind, sel in kinds.items():
+            for name, (base, sel) in bases.items():
                 if not sel.any():
                     continue
-                for check, vcfg in _variants(cfg, kind).items():
-                    steps[f"{kind} {check}"] = (
+                for check, vcfg in _variants(base).items():
+                    steps[f"{name} {check}"] = (
                         f"{vcfg.model_dt_key} = {vcfg.model_dt:g} s"
                         if check == "dt/2"
                         else f"friction_eps = {vcfg.model.friction_eps:g} rad/s"

@@ -104,7 +104,7 @@ def test_certified_and_unsettled_points_and_status(stores, work):
     assert f"certified        {n_cert:,} points" in r.stdout, r.stdout
     assert f"{n_uns:,} unsettled" in r.stdout
     assert "screen pass" in r.stdout and "coarse screen" in r.stdout
-    assert "sweep certify" not in r.stdout  # `certified` here is the run's own, not certify's
+    assert "sweep certify" not in r.stdout  # step_certified is the run's own, not certify's
 
 
 def test_wide_margins_are_never_confirmed_by_the_rule_and_never_flip(stores, work):
@@ -229,3 +229,23 @@ def test_maps_hatch_the_cells_that_hold_an_uncertified_point(stores):
     assert ("not certified" in labels) == bool(expected.any())
     m2 = basin_map(ds, var="step_certified", x="E0", y="Delta0")
     assert m2.uncertified is None  # the variable itself is not hatched over
+
+
+def test_certify_recomputes_each_point_at_half_the_step_that_decided_it(stores, tmp_path, client):
+    """`sweep certify` of a coarse-screen store: the screen's points at screen_dt / 2, the
+    full model's at dt / 2; its `certified` annotation sits beside the run's step_certified."""
+    import shutil
+
+    from sweep.trust.certify import run_certify
+
+    store = tmp_path / "mf.zarr"
+    shutil.copytree(stores["mf"], store)
+    report = run_certify(store, fraction=0.25, seed=2, client=client)
+    assert report.steps["coarse screen dt/2"] == "dt = 0.002 s"
+    assert report.steps["full dt/2"] == "dt = 0.0005 s"
+    ds = xr.open_zarr(store, mask_and_scale=False)
+    assert int((ds["certified"].values != 255).sum()) == report.checked
+    np.testing.assert_array_equal(
+        ds["step_certified"].values, _data(stores["mf"])["step_certified"]
+    )
+    assert report.agreement() >= 0.97

@@ -1,4 +1,5 @@
-"""`sweep certify STORE [--fraction F] [--seed S] [--workers N] [--scheduler ADDRESS]`."""
+"""`sweep certify STORE [--fraction F] [--seed S] [--checkpoint-s S] [--workers N]
+[--scheduler ADDRESS]`."""
 
 from __future__ import annotations
 
@@ -23,6 +24,11 @@ def arguments(p: argparse.ArgumentParser) -> None:
         "--fraction", type=_fraction, help="check a seeded random fraction of the done points"
     )
     p.add_argument("--seed", type=int, default=0, help="seed of --fraction's choice (default 0)")
+    p.add_argument(
+        "--checkpoint-s", type=float, default=60.0, metavar="S",
+        help="seconds between two saves of the points certified so far (default 60): the "
+        "same command after a kill keeps them",
+    )  # fmt: skip
     add_worker_options(p)
 
 
@@ -42,6 +48,7 @@ def handle(args: argparse.Namespace) -> int:
         seed=args.seed,
         workers=args.workers,
         scheduler=args.scheduler,
+        checkpoint_s=args.checkpoint_s,
     )
     g = open_group(args.store)
     dims = tuple(g["done"].metadata.dimension_names)

@@ -256,7 +256,12 @@ def annotation_lines(g, grid=None) -> list[str]:
             out.append(
                 f"certified        {percent(share(c[checked] == 1))} of "
                 f"{int(checked.sum()):,} checked points unchanged with dt/2 and friction_eps/2 "
-                f"({int((c == 0).sum()):,} flip; `sweep certify`)"
+                f"({int((c == 0).sum()):,} flip; `sweep certify`"
+                + (
+                    "; interrupted: the same command finishes it)"
+                    if g["certified"].attrs.get("complete") is False
+                    else ")"
+                )
                 + (f"; {len(bad)} chunks of it cannot be read" if bad else "")
             )
     if "refine" in g:

@@ -69,6 +69,9 @@ class CertifyReport:
     original: np.ndarray
     steps: dict[str, str] = field(default_factory=dict)
     wall_s: float = 0.0
+    #: uint8 over the checked points: the certified value an interrupted run left (255 where
+    #: this run computed the point; which check flipped a resumed point is not recorded)
+    prior: np.ndarray | None = None
 
     @property
     def certified(self) -> np.ndarray:
@@ -76,7 +79,14 @@ class CertifyReport:
         out = np.ones(self.checked, bool)
         for f in self.flipped.values():
             out &= ~f
+        if self.prior is not None:
+            out = np.where(self.prior != 255, self.prior == 1, out)
         return out
+
+    @property
+    def resumed(self) -> int:
+        """Checked points an interrupted run had certified (not computed again)."""
+        return 0 if self.prior is None else int(np.count_nonzero(self.prior != 255))
 
     def agreement(self, where: str = "all") -> float:
         """Share of certified points among the checked ones ("all"), the interior or the
@@ -127,9 +137,15 @@ def run_certify(
     workers: int | None = None,
     scheduler: str | None = None,
     client=None,
+    checkpoint_s: float = 60.0,
 ) -> CertifyReport:
-    """run_certify(store, *, fraction=None, seed=0, workers=None, scheduler=None, client=None) ->
-    CertifyReport; writes ``certified`` and ``t_reach_shift`` into the store.
+    """run_certify(store, *, fraction=None, seed=0, workers=None, scheduler=None, client=None,
+    checkpoint_s=60) -> CertifyReport; writes ``certified`` and ``t_reach_shift`` into the store.
+
+    The points go in rounds (every check of a round's points together), and what is known
+    is installed as the annotation unit at least every ``checkpoint_s`` seconds, marked
+    ``complete = false``; the same command after a kill keeps those points and computes the
+    others (a finished certification is computed again whole).
 
     Parameters
     ----------
@@ -145,6 +161,8 @@ def run_certify(
         Address of a running Dask scheduler.
     client : distributed.Client, optional
         An existing client to use instead of starting one.
+    checkpoint_s : float
+        Seconds between two installs of the partial annotations (s).
 
     Raises
     ------
@@ -194,51 +212,99 @@ def run_certify(
         coords_idx = np.unravel_index(idx, success.shape)
         points = {d: coords[d][c] for d, c in zip(dims, coords_idx, strict=True)}
         draw = _draw_index(dims, success.shape, coords_idx)
-        new_success = {c: np.empty(idx.size, np.uint8) for c in CHECKS}
-        new_t = {c: np.empty(idx.size) for c in CHECKS}
-        steps: dict[str, str] = {}
-        records = Records.from_config(cfg)
-        batch = int(np.prod(info.chunks))
-        with worker_client(workers, scheduler, client, cfg) as client:
-            for name, (base, sel) in bases.items():
-                if not sel.any():
-                    continue
-                for check, vcfg in _variants(base).items():
-                    steps[f"{name} {check}"] = (
-                        f"{vcfg.model_dt_key} = {vcfg.model_dt:g} s"
-                        if check == "dt/2"
-                        else f"friction_eps = {vcfg.model.friction_eps:g} rad/s"
-                    )
-                    part = {d: v[sel] for d, v in points.items()}
-                    out = evaluate_on_workers(client, vcfg, part, batch, records, draw[sel])
-                    new_success[check][sel] = out["success"]
-                    new_t[check][sel] = out["t_reach"]
-        orig = success.reshape(-1)[idx]
-        t_orig = t_reach.reshape(-1)[idx]
-        flipped = {c: new_success[c] != orig for c in CHECKS}
-        with np.errstate(invalid="ignore"):
-            shifts = np.stack([np.abs(new_t[c] - t_orig) for c in CHECKS])
-        shift = np.where(np.all(np.isfinite(shifts), axis=0), shifts.max(axis=0), np.nan)
-        boundary = boundary_of(success * done, dims, coords).reshape(-1)[idx]
-        report = CertifyReport(store, idx.size, idx, flipped, boundary, shift, orig, steps)
-        cert = np.full(success.size, 255, np.uint8)
-        cert[idx] = report.certified.astype(np.uint8)
-        moved = np.full(success.size, np.nan)
-        moved[idx] = shift
+        steps = {
+            f"{name} {check}": _step_text(check, vcfg)
+            for name, (base, sel) in bases.items()
+            if sel.any()
+            for check, vcfg in _variants(base).items()
+        }
         attrs = dict(CERTIFIED_ATTRS)
         attrs["checks"] = "; ".join(f"{k}: {v}" for k, v in steps.items())
         attrs["fraction"] = float(fraction) if fraction is not None else 1.0
         attrs["seed"] = int(seed)
-        write_annotations(
-            store,
-            grid,
-            {
-                "certified": (cert.reshape(success.shape), attrs, 255),
+        # an interrupted certification of the same points and checks: its points are kept
+        prior_cert, prior_shift = _unfinished(g, grid, attrs, idx)
+        resumed = prior_cert != 255
+        new_success = {c: np.zeros(idx.size, np.uint8) for c in CHECKS}
+        new_t = {c: np.full(idx.size, np.nan) for c in CHECKS}
+        computed = np.zeros(idx.size, bool)
+        orig = success.reshape(-1)[idx]
+        t_orig = t_reach.reshape(-1)[idx]
+        records = Records.from_config(cfg)
+        batch = int(np.prod(info.chunks))
+
+        def annotations(complete: bool) -> dict:
+            """The annotation unit of what is known now (``complete``: every point)."""
+            flip = np.zeros(idx.size, bool)
+            for c in CHECKS:
+                flip |= computed & (new_success[c] != orig)
+            with np.errstate(invalid="ignore"):
+                shifts = np.stack([np.abs(new_t[c] - t_orig) for c in CHECKS])
+            shift = np.where(np.all(np.isfinite(shifts), axis=0), shifts.max(axis=0), np.nan)
+            cert = np.full(success.size, 255, np.uint8)
+            cert[idx] = np.where(resumed, prior_cert, np.where(computed, ~flip, 255))
+            moved = np.full(success.size, np.nan)
+            moved[idx] = np.where(resumed, prior_shift, np.where(computed, shift, np.nan))
+            return {
+                "certified": (cert.reshape(success.shape), {**attrs, "complete": complete}, 255),
                 "t_reach_shift": (moved.reshape(success.shape), dict(SHIFT_ATTRS), np.nan),
-            },
-        )
+            }
+
+        with worker_client(workers, scheduler, client, cfg) as client:
+            # rounds of a few batches per worker, every check of a round's points together:
+            # a checkpoint holds whole points
+            todo = np.flatnonzero(~resumed)
+            per_round = batch * max(1, len(client.nthreads())) * 2
+            last = time.perf_counter()
+            for start in range(0, todo.size, per_round):
+                in_round = np.zeros(idx.size, bool)
+                in_round[todo[start : start + per_round]] = True
+                for base, sel in bases.values():
+                    part = sel & in_round
+                    if not part.any():
+                        continue
+                    for check, vcfg in _variants(base).items():
+                        pts = {d: v[part] for d, v in points.items()}
+                        out = evaluate_on_workers(client, vcfg, pts, batch, records, draw[part])
+                        new_success[check][part] = out["success"]
+                        new_t[check][part] = out["t_reach"]
+                computed |= in_round
+                more = start + per_round < todo.size
+                if more and time.perf_counter() - last >= checkpoint_s:
+                    write_annotations(store, grid, annotations(complete=False))
+                    last = time.perf_counter()
+        final = annotations(complete=True)
+        write_annotations(store, grid, final)
+        flipped = {c: computed & (new_success[c] != orig) for c in CHECKS}
+        shift = final["t_reach_shift"][0].reshape(-1)[idx]
+        boundary = boundary_of(success * done, dims, coords).reshape(-1)[idx]
+        report = CertifyReport(store, idx.size, idx, flipped, boundary, shift, orig, steps)
+        report.prior = np.where(resumed, prior_cert, 255).astype(np.uint8)
     report.wall_s = time.perf_counter() - t0
     return report
+
+
+def _step_text(check: str, vcfg: Config) -> str:
+    if check == "dt/2":
+        return f"{vcfg.model_dt_key} = {vcfg.model_dt:g} s"
+    return f"friction_eps = {vcfg.model.friction_eps:g} rad/s"
+
+
+def _unfinished(g, grid, attrs: dict, idx: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+    """The certified values and t_reach shifts (over ``idx``) that an interrupted
+    certification with the same checks, fraction and seed left; 255 and NaN elsewhere (and
+    everywhere when there is none)."""
+    cert = np.full(idx.size, 255, np.uint8)
+    shift = np.full(idx.size, np.nan)
+    if "certified" not in g or "t_reach_shift" not in g:
+        return cert, shift
+    had = dict(g["certified"].attrs)
+    same = all(had.get(k) == attrs[k] for k in ("checks", "fraction", "seed"))
+    if had.get("complete") is not False or not same:
+        return cert, shift
+    c = _read(g, grid, ("certified", 255))[0][0].reshape(-1)[idx]
+    t = _read(g, grid, ("t_reach_shift", np.nan))[0][0].reshape(-1)[idx]
+    return c.astype(np.uint8), np.where(c != 255, t, np.nan)
 
 
 def _read(g, grid, *names: tuple[str, object]) -> tuple[list[np.ndarray], set[int]]:
@@ -273,6 +339,12 @@ def summary(report: CertifyReport, dims, coords, limit: int = 40) -> str:
         "flips per check: "
         + ", ".join(f"{c} {int(f.sum())} ({percent(share(f))})" for c, f in r.flipped.items()),
     ]
+    if r.resumed:
+        lines.append(
+            f"resumed: {r.resumed:,} of the points were certified by an interrupted run of "
+            f"this command and kept ({n - r.resumed:,} computed now; the flips per check count "
+            "these only)"
+        )
     ok = np.isfinite(r.shift)
     if ok.any():
         s = r.shift[ok]
@@ -286,7 +358,8 @@ def summary(report: CertifyReport, dims, coords, limit: int = 40) -> str:
         lines.append(f"cells that flip ({bad.size}):")
         for k in bad[:limit]:
             where = point_label(dims, coords, np.unravel_index(r.index[k], shape))
-            which = ", ".join(c for c, f in r.flipped.items() if f[k])
+            which = ", ".join(c for c, f in r.flipped.items() if f[k]) or "a check of the run "
+            "that was interrupted"
             cell = "boundary" if r.boundary[k] else "interior"
             lines.append(
                 f"  {where}: success {int(r.original[k])} -> {1 - int(r.original[k])} "

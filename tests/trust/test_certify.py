@@ -155,3 +155,63 @@ def test_cli_refuses_bad_input(work, coarse):
     r = sweep_cli("certify", work / "nothing.zarr", cwd=work)
     assert r.returncode == 2 and "does not exist" in r.stderr
     assert r.stderr.strip().count("\n") == 0
+
+
+def test_certify_killed_between_checkpoints_resumes_to_the_undisturbed_annotation(
+    work, client, converged, tmp_path
+):
+    """SIGKILL of `sweep certify --checkpoint-s 0` (one worker: two rounds of 96 points, each
+    batch held 1 s by the fault preload) once its first round is installed, marked
+    complete = false; the same command keeps those points, computes the others, and the
+    annotation equals an undisturbed certification's, value for value."""
+    import json
+    import os
+    import shutil
+    import signal
+
+    from tests._cli import FAULTS, env, start_sweep, wait_for, wait_group_gone
+
+    store, _ = converged  # certified whole already: that earlier annotation is replaced
+    killed, undisturbed = tmp_path / "killed.zarr", tmp_path / "undisturbed.zarr"
+    shutil.copytree(store, killed)
+    shutil.copytree(store, undisturbed)
+    run_certify(undisturbed, client=client)
+
+    def partial() -> bool:
+        meta = killed / "certified" / "zarr.json"
+        try:
+            return json.loads(meta.read_text())["attributes"].get("complete") is False
+        except (OSError, ValueError, KeyError):
+            return False
+
+    marks = tmp_path / "marks"
+    marks.mkdir()
+    slow = env(
+        MAGPEND_TEST_FAULTS=json.dumps({"marks": str(marks), "batch_delay_s": 1.0}),
+        DASK_DISTRIBUTED__WORKER__PRELOAD=json.dumps([str(FAULTS)]),
+    )
+    args = ("certify", killed, "--checkpoint-s", "0", "--workers", "1")
+    proc = start_sweep(*args, cwd=work, log=tmp_path / "killed.log", extra_env=slow)
+    try:
+        wait_for(partial, 240, "the first round's annotation", proc)
+        assert proc.poll() is None, "certify ended before it was killed"
+        os.killpg(proc.pid, signal.SIGKILL)
+    finally:
+        if proc.poll() is None:
+            os.killpg(proc.pid, signal.SIGKILL)
+        proc.wait(timeout=60)
+        proc.log.close()
+    wait_group_gone(proc.pid)
+    left = xr.open_zarr(killed, mask_and_scale=False)["certified"].values
+    assert 0 < int((left != 255).sum()) < left.size, "the kill did not land between rounds"
+    r = sweep_cli("status", killed, cwd=work)
+    assert "interrupted: the same command finishes it" in r.stdout, r.stdout
+
+    r = sweep_cli("certify", killed, "--workers", "1", cwd=work)
+    assert r.returncode == 0, r.stdout + r.stderr
+    assert f"resumed: {int((left != 255).sum()):,} of the points" in r.stdout, r.stdout
+    a = xr.open_zarr(killed, mask_and_scale=False)
+    b = xr.open_zarr(undisturbed, mask_and_scale=False)
+    for name in ("certified", "t_reach_shift"):
+        np.testing.assert_array_equal(a[name].values, b[name].values, err_msg=name)
+    assert a["certified"].attrs["complete"] is True

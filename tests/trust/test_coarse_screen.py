@@ -22,6 +22,7 @@ from sweep.trust.multifidelity import FULL, SCREEN
 from sweep.trust.screen import MARGINS, MarginErrors, margins, pilot_mask
 from tests._cli import sweep as sweep_cli
 from tests._configs import small_sweep
+from tests._contract import Case, StoreContract
 
 #: a 480-point grid over 6 s; a pilot of 30 % and the 0.9 quantile give the rule enough
 #: samples of each margin on so small a grid
@@ -249,3 +250,20 @@ def test_certify_recomputes_each_point_at_half_the_step_that_decided_it(stores, 
         ds["step_certified"].values, _data(stores["mf"])["step_certified"]
     )
     assert report.agreement() >= 0.97
+
+
+class TestCoarseScreenContract(StoreContract):
+    """The store contract (tests/_contract.py) for the coarse screen's store: a cut and a
+    misplaced chunk of the screen's own ``margin_hold`` are found and repaired (the chunk's
+    screen pass again, then the full model decides its points again, its pilot points
+    among them) to the undisturbed store."""
+
+    #: a kill in either pass and the resume: tests/store/test_reliability.py section 7
+    test_a_killed_run_resumes_to_the_undisturbed_store = None
+
+    @pytest.fixture
+    def case(self, work, stores) -> Case:
+        n = Grid.from_config(load_config(work / "mf.toml")).n_chunks
+        return Case(
+            work, ("run", "mf.toml"), stores["mf"], n, "success_screen", damaged="margin_hold"
+        )

@@ -1,32 +1,36 @@
-"""Multi-fidelity sweeps (``model.kind = "multifidelity"``): the averaged model everywhere, the
-full model (6)-(7) only where the averaged verdict is not trusted.
+"""Multi-fidelity sweeps (``model.kind = "multifidelity"``): a screen everywhere, the full
+model (6)-(7) at integrator.dt only where the screen's verdict is not trusted. The screen
+(``[multifidelity] screen``) is the full model at ``screen_dt`` (the coarse screen, its rule
+in ``sweep.trust.screen``) or the averaged model.
 
 Two passes over one store (the same `sweep run`, resumable, one fingerprint), every write a
 fenced, checksummed chunk commit under the run's epoch (``sweep.store.fencing``):
 
-1. *Averaged pass*: one chunk task per chunk, as any sweep, with the averaged model; it
-   commits every metric variable and ``success_averaged`` (renamed last) and leaves
-   ``decided_by`` and ``done`` unwritten: the chunk is *staged* (``sweep.store.integrity``).
-2. *Full pass* (on the client, once every chunk's averaged pass is proven): the untrusted
+1. *Screen pass*: one chunk task per chunk, as any sweep, with the screen; it commits every
+   metric variable, the screen's own variables (the coarse screen: its margins, its verdict
+   at 2 x screen_dt, ``step_certified`` unset) and its verdict ``success_screen`` or
+   ``success_averaged`` (renamed last), and leaves ``decided_by`` and ``done`` unwritten: the
+   chunk is *staged* (``sweep.store.integrity``).
+2. *Full pass* (on the client, once every chunk's screen pass is proven): the untrusted
    points, packed into dense batches wherever they lie on the grid (``sweep.engine.points``: one
    task per batch of up to ``multifidelity.batch_points`` points, padded with dead lanes,
    retried like chunks), integrated with the full model. Their results are committed chunk
    by chunk at least every ``multifidelity.checkpoint_s`` seconds: the metric variables with
    the full values at those points and ``decided_by`` = full there (renamed last). Once the
-   rule has run to its end, each chunk's final ``decided_by`` (full or averaged at every
-   point) and its ``done`` block are committed (``done`` last): a chunk is done when every
-   point's final value is in the store.
+   rule has run to its end, each chunk's final ``decided_by`` (full or screen at every
+   point), ``step_certified`` (coarse screen) and its ``done`` block are committed (``done``
+   last), with the chunk's last results where some are still buffered: a chunk is done when
+   every point's final value is in the store.
 
-A kill at any moment leaves chunks whose averaged pass is proven or not, full-model points
-committed or not, chunks final or not; the resume verifies the store, computes the averaged
+A kill at any moment leaves chunks whose screen pass is proven or not, full-model points
+committed or not, chunks final or not; the resume verifies the store, computes the screen
 pass of the chunks it does not prove, and the full pass takes the committed full-model
 points as known and computes the others.
 
-The rule (which points are untrusted; why, from the default grid's measurements:
-benchmarks/RESULTS.md, "Multi-fidelity"): the averaged model's errors sit where its map has a
-boundary, but not only on its boundary cells: the full model's boundary is displaced by
-several cells in some regions (large gains), and margins to the thresholds s_reach, s_hold
-catch few of the errors. So:
+The averaged screen's rule (why, from the default grid's measurements: benchmarks/RESULTS.md,
+"Multi-fidelity"): the averaged model's errors sit where its map has a boundary, but not only
+on its boundary cells: the full model's boundary is displaced by several cells in some regions
+(large gains), and margins to the thresholds s_reach, s_hold catch few of the errors. So:
 
 - *seed*: a point is untrusted when a grid neighbour along ``seed_dims`` has the other
   averaged ``success`` label (a basin-boundary cell of the averaged map);
@@ -34,9 +38,13 @@ catch few of the errors. So:
   neighbours along ``flood_dims`` are untrusted too, and so on until no new disagreement
   turns up: the full pass follows a displaced boundary as far as it goes.
 
-Only the full model's verdicts decide the flood, and those do not depend on batch
-composition: the final set of full-model points, and every value of the store, is the same
-whether the pass runs in one go, is interrupted and resumed, or runs on other workers.
+The coarse screen's seeds are its pilot, then the points its margins and step check leave
+untrusted (``sweep.trust.screen``); the same flood follows.
+
+Only the full model's verdicts decide the flood (and the coarse screen's seeds), and those do
+not depend on batch composition: the final set of full-model points, and every value of the
+store, is the same whether the pass runs in one go, is interrupted and resumed, or runs on
+other workers.
 """
 
 from __future__ import annotations

@@ -14,9 +14,9 @@ section 3; s = sign P the share on the target pendulum):
 
 The step error of each margin is measured, not assumed: a *pilot* sample of the grid (drawn
 by grid index, ``pilot_fraction``) goes to the full model at integrator.dt first, and the
-error of margin k is the ``margin_quantile`` of |margin_screen - margin_dt| over the pilot
-points where the screen has that margin (infinite where the dt run has none: the verdict
-changed). A screen verdict is *untrusted* when any of its margins lies within its error, when
+error of margin k is the ``margin_quantile`` (the order statistic at or above it) of
+|margin_screen - margin_dt| over the pilot points where the screen has that margin (infinite
+where the dt run has none: the verdict changed). A screen verdict is *untrusted* when any of its margins lies within its error, when
 its verdict at 2 x screen_dt differs (``step_check``), when it has no margin the rule can
 judge (a status stop; fewer pilot samples of its kind than 1 / (1 - margin_quantile)), and on
 the pilot itself. The multi-fidelity flood then follows the full model's disagreements.

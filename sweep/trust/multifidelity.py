@@ -78,7 +78,15 @@ from ..store import (
 from .basins import axes_of, boundary_mask, dilate, periodic_dims
 from .confirm import FULL, Commits
 from .multifidelity_status import saved_line, status_lines
-from .screen import MARGIN_NAMES, MARGIN_UNITS, MARGINS, MarginErrors, margins, pilot_mask
+from .screen import (
+    MARGIN_INPUTS,
+    MARGIN_NAMES,
+    MARGIN_UNITS,
+    MARGINS,
+    MarginErrors,
+    margins,
+    pilot_mask,
+)
 
 #: variables a multi-fidelity store holds besides the metrics: (dtype, CF attributes, fill
 #: value declared as _FillValue: 255 reads as missing, "not computed yet")
@@ -385,7 +393,7 @@ class _CoarseSeeds:
         self.screen_m = {k: _read(g, f"margin_{k}", grid, np.nan) for k in MARGINS}
         self.fine_m = {k: np.full(grid.shape, np.nan) for k in MARGINS}
         if known.any():  # the stored full-model points (a resume): their margins at dt
-            stored = {n: _read(g, n, grid, np.nan)[known] for n in _MARGIN_INPUTS}
+            stored = {n: _read(g, n, grid, np.nan)[known] for n in MARGIN_INPUTS}
             for k, v in margins(stored, self.E0[known], cfg).items():
                 self.fine_m[k][known] = v
         self.check = _read(g, "success_check", grid, UNSET) if mf.step_check else None
@@ -412,10 +420,6 @@ class _CoarseSeeds:
         if self.check is not None:
             seeds |= self.check != self.screen
         return seeds
-
-
-#: the metrics the margins read (sweep.trust.screen.margins)
-_MARGIN_INPUTS = ("P_min", "P_max", "t_reach", "status", "success", "held", "E_end", "s_low")
 
 
 def full_pass(

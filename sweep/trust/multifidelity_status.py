@@ -48,6 +48,9 @@ def status_lines(g, grid: Grid, done: np.ndarray) -> list[str]:
         f"screen's verdict at {changed:,} of them",
     ]
     if coarse and bool(np.all(done)):
+        errors = _margin_errors(g, grid, decided)
+        if errors is not None:
+            lines.append(f"trust rule       {errors.line()}")
         cert = _read(g, "step_certified", grid, UNSET)
         n_cert = int(np.count_nonzero(cert == 1))
         n_uns = int(np.count_nonzero(cert == 0))
@@ -58,6 +61,28 @@ def status_lines(g, grid: Grid, done: np.ndarray) -> list[str]:
     if n_screen and not bool(np.all(done)):
         lines.append("                 (the full pass is not finished: run `sweep run` again)")
     return lines
+
+
+def _margin_errors(g, grid: Grid, decided: np.ndarray):
+    """The margin errors the run's pilot measured, from the store (its config, the screen's
+    margins and the full model's metrics at the pilot points); None if it cannot be read."""
+    import tomllib
+
+    from ..config import config_from_dict
+    from .screen import MARGIN_INPUTS, MARGINS, MarginErrors, margins, pilot_mask
+
+    try:
+        cfg = config_from_dict(tomllib.loads(g.attrs["config"]))
+        pilot = pilot_mask(grid.shape, cfg.multifidelity.pilot_fraction) & (decided == FULL)
+        E0 = np.broadcast_to(
+            grid.coords["E0"].reshape([-1 if d == "E0" else 1 for d in grid.dims]), grid.shape
+        )
+        stored = {n: _read(g, n, grid, np.nan)[pilot] for n in MARGIN_INPUTS}
+        fine = margins(stored, E0[pilot], cfg)
+        screen = {k: _read(g, f"margin_{k}", grid, np.nan)[pilot] for k in MARGINS}
+        return MarginErrors.measure(screen, fine, cfg.multifidelity.margin_quantile)
+    except Exception:  # an older or damaged store: the other lines still say what it holds
+        return None
 
 
 def saved_line(store: Path, grid: Grid) -> str:

@@ -16,10 +16,10 @@ The step error of each margin is measured, not assumed: a *pilot* sample of the 
 by grid index, ``pilot_fraction``) goes to the full model at integrator.dt first, and the
 error of margin k is the ``margin_quantile`` (the order statistic at or above it) of
 |margin_screen - margin_dt| over the pilot points where the screen has that margin (infinite
-where the dt run has none: the verdict changed). A screen verdict is *untrusted* when any of its margins lies within its error, when
-its verdict at 2 x screen_dt differs (``step_check``), when it has no margin the rule can
-judge (a status stop; fewer pilot samples of its kind than 1 / (1 - margin_quantile)), and on
-the pilot itself. The multi-fidelity flood then follows the full model's disagreements.
+where the dt run has none: the verdict changed). A screen verdict is *untrusted* when any of
+its margins lies within its error, when its verdict at 2 x screen_dt differs
+(``step_check``), when it has no margin the rule can judge (a status stop; fewer pilot
+samples of its kind than 1 / (1 - margin_quantile)), and on the pilot itself. The multi-fidelity flood then follows the full model's disagreements.
 """
 
 from __future__ import annotations
@@ -40,6 +40,8 @@ MARGIN_NAMES = {
     "floor": "ln(E(t_stop) / (e_floor E0)) where the hold was lost",
     "time": "t_end - t_reach where reached",
 }
+#: the metrics ``margins`` reads
+MARGIN_INPUTS = ("P_min", "P_max", "t_reach", "status", "success", "held", "E_end", "s_low")
 #: the seed of the pilot's draw (a constant: the pilot is part of the rule, not of the run)
 PILOT_SEED = 0x5C4EE7
 
@@ -142,6 +144,7 @@ class MarginErrors:
 
 __all__ = [
     "MARGINS",
+    "MARGIN_INPUTS",
     "MARGIN_NAMES",
     "MARGIN_UNITS",
     "MarginErrors",

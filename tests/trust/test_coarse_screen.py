@@ -105,6 +105,7 @@ def test_certified_and_unsettled_points_and_status(stores, work):
     assert f"certified        {n_cert:,} points" in r.stdout, r.stdout
     assert f"{n_uns:,} unsettled" in r.stdout
     assert "screen pass" in r.stdout and "coarse screen" in r.stdout
+    assert "trust rule       margin errors from the pilot (samples): reach" in r.stdout
     assert "sweep certify" not in r.stdout  # step_certified is the run's own, not certify's
 
 

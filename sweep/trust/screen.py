@@ -19,7 +19,8 @@ error of margin k is the ``margin_quantile`` (the order statistic at or above it
 where the dt run has none: the verdict changed). A screen verdict is *untrusted* when any of
 its margins lies within its error, when its verdict at 2 x screen_dt differs
 (``step_check``), when it has no margin the rule can judge (a status stop; fewer pilot
-samples of its kind than 1 / (1 - margin_quantile)), and on the pilot itself. The multi-fidelity flood then follows the full model's disagreements.
+samples of its kind than 1 / (1 - margin_quantile)), and on the pilot itself. The
+multi-fidelity flood then follows the full model's disagreements.
 """
 
 from __future__ import annotations

@@ -11,8 +11,8 @@ import numpy as np
 from ..engine.records import Records
 from ..store import Grid, check_region, open_group, quiet_zarr, write_chunk_fenced
 
-#: decided_by's flag of a point the full model decided
-FULL = 1
+#: decided_by's flag of a point the full model decided, and the fill of an undecided one
+FULL, UNSET = 1, 255
 
 
 def flat_to_chunks(grid: Grid, idx: np.ndarray):
@@ -94,4 +94,4 @@ class Commits:
         return done
 
 
-__all__ = ["FULL", "Commits", "flat_to_chunks"]
+__all__ = ["FULL", "UNSET", "Commits", "flat_to_chunks"]

@@ -76,103 +76,70 @@ from ..store import (
     write_chunk_fenced,
 )
 from .basins import axes_of, boundary_mask, dilate, periodic_dims
-from .confirm import FULL, Commits
+from .confirm import FULL, UNSET, Commits
 from .multifidelity_status import saved_line, status_lines
 from .screen import (
-    MARGIN_INPUTS,
     MARGIN_NAMES,
     MARGIN_UNITS,
     MARGINS,
     MarginErrors,
+    grid_E0,
     margins,
     pilot_mask,
+    read_whole,
+    screen_margins,
+    stored_margins,
 )
 
-#: variables a multi-fidelity store holds besides the metrics: (dtype, CF attributes, fill
-#: value declared as _FillValue: 255 reads as missing, "not computed yet")
+
+def _flag(long_name: str, no: str = "false", yes: str = "true") -> tuple[str, dict, int]:
+    """A 0/1 uint8 store variable with CF flag attributes; 255 reads as missing."""
+    return "uint8", K.cf_attrs("1", long_name, ((0, no), (1, yes))), UNSET
+
+
+#: variables a multi-fidelity store of the averaged screen holds besides the metrics: (dtype,
+#: CF attributes, fill value declared as _FillValue: 255 reads as missing, "not computed yet")
 MULTIFIDELITY_VARIABLES: dict[str, tuple[str, dict[str, Any], Any]] = {
-    "success_averaged": (
-        "uint8",
-        {
-            "units": "1",
-            "long_name": "success of the averaged model (the multi-fidelity sweep's first pass)",
-            "flag_values": [0, 1],
-            "flag_meanings": "false true",
-        },
-        255,
+    "success_averaged": _flag(
+        "success of the averaged model (the multi-fidelity sweep's first pass)"
     ),
-    "decided_by": (
-        "uint8",
-        {
-            "units": "1",
-            "long_name": "decided by the full model (1) or the averaged one (0), whose verdict "
-            "and metrics the point holds (missing: undecided)",
-            "flag_values": [0, 1],
-            "flag_meanings": "averaged full",
-        },
-        255,
+    "decided_by": _flag(
+        "decided by the full model (1) or the averaged one (0), whose verdict and metrics the "
+        "point holds (missing: undecided)",
+        "averaged",
+        "full",
     ),
 }
-
 
 #: the variables of a coarse-screen store besides the metrics (the same layout rules)
 COARSE_VARIABLES: dict[str, tuple[str, dict[str, Any], Any]] = {
     **{
         f"margin_{k}": (
             "float64",
-            {"units": MARGIN_UNITS[k], "long_name": f"coarse screen's margin: {MARGIN_NAMES[k]}"},
+            K.cf_attrs(MARGIN_UNITS[k], f"coarse screen's margin: {MARGIN_NAMES[k]}"),
             np.nan,
         )
         for k in MARGINS
     },
-    "success_check": (
-        "uint8",
-        {
-            "units": "1",
-            "long_name": "success of the coarse screen at 2 x screen_dt (its step check)",
-            "flag_values": [0, 1],
-            "flag_meanings": "false true",
-        },
-        255,
+    "success_check": _flag("success of the coarse screen at 2 x screen_dt (its step check)"),
+    "step_certified": _flag(
+        "success the same at the two steps the point was computed at (the full model: "
+        "screen_dt and integrator.dt; the screen: screen_dt and 2 x screen_dt); 0: unsettled, "
+        "missing: computed at one step",
+        "unsettled",
+        "certified",
     ),
-    "step_certified": (
-        "uint8",
-        {
-            "units": "1",
-            "long_name": "success the same at the two steps the point was computed at (the "
-            "full model: screen_dt and integrator.dt; the screen: screen_dt and 2 x "
-            "screen_dt); 0: unsettled, missing: computed at one step",
-            "flag_values": [0, 1],
-            "flag_meanings": "unsettled certified",
-        },
-        255,
-    ),
-    "success_screen": (
-        "uint8",
-        {
-            "units": "1",
-            "long_name": "success of the coarse screen (the full model at screen_dt)",
-            "flag_values": [0, 1],
-            "flag_meanings": "false true",
-        },
-        255,
-    ),
-    "decided_by": (
-        "uint8",
-        {
-            "units": "1",
-            "long_name": "decided by the full model at integrator.dt (1) or by the coarse "
-            "screen (0), whose verdict and metrics the point holds (missing: undecided)",
-            "flag_values": [0, 1],
-            "flag_meanings": "screen full",
-        },
-        255,
+    "success_screen": _flag("success of the coarse screen (the full model at screen_dt)"),
+    "decided_by": _flag(
+        "decided by the full model at integrator.dt (1) or by the coarse screen (0), whose "
+        "verdict and metrics the point holds (missing: undecided)",
+        "screen",
+        "full",
     ),
 }
 
-#: decided_by flag values (MULTIFIDELITY_VARIABLES) and the fill of an undecided point
-AVERAGED, UNSET = 0, 255
-SCREEN = AVERAGED  # the coarse screen's flag: the same value
+#: decided_by's flag of a point the screen decided (the full model's: FULL; undecided: UNSET)
+AVERAGED = SCREEN = 0
 
 
 def variables(cfg: Config) -> dict[str, tuple[str, dict[str, Any], Any]]:
@@ -373,13 +340,6 @@ class FullPass:
         return out
 
 
-def _read(g, name: str, grid: Grid, fill) -> np.ndarray:
-    """A whole variable; chunks that cannot be read (damage) as ``fill``."""
-    from ..store import read_chunks
-
-    return read_chunks(g[name], grid, fill)[0]
-
-
 class _CoarseSeeds:
     """The coarse screen's seeds: the pilot first; once every pilot point is known, the
     margin errors it measures and the points they make untrusted (sweep.trust.screen)."""
@@ -387,16 +347,13 @@ class _CoarseSeeds:
     def __init__(self, g, cfg: Config, grid: Grid, known: np.ndarray, screen: np.ndarray):
         self.cfg = cfg
         mf = cfg.multifidelity
-        self.E0 = np.broadcast_to(
-            grid.coords["E0"].reshape([-1 if d == "E0" else 1 for d in grid.dims]), grid.shape
-        )
-        self.screen_m = {k: _read(g, f"margin_{k}", grid, np.nan) for k in MARGINS}
+        self.E0 = grid_E0(grid)
+        self.screen_m = screen_margins(g, grid)
         self.fine_m = {k: np.full(grid.shape, np.nan) for k in MARGINS}
         if known.any():  # the stored full-model points (a resume): their margins at dt
-            stored = {n: _read(g, n, grid, np.nan)[known] for n in MARGIN_INPUTS}
-            for k, v in margins(stored, self.E0[known], cfg).items():
+            for k, v in stored_margins(g, grid, cfg, known).items():
                 self.fine_m[k][known] = v
-        self.check = _read(g, "success_check", grid, UNSET) if mf.step_check else None
+        self.check = read_whole(g, "success_check", grid, UNSET) if mf.step_check else None
         self.screen = screen
         self.pilot = pilot_mask(grid.shape, mf.pilot_fraction)
         self.errors: MarginErrors | None = None
@@ -449,16 +406,16 @@ def full_pass(
     store = Path(store)
     g = open_group(store)
     coarse = cfg.coarse_screen
-    screen = _read(g, screen_variable(cfg), grid, UNSET)
+    screen = read_whole(g, screen_variable(cfg), grid, UNSET)
     if np.any(screen == UNSET):
         bad = [c for c, r in grid.iter_regions() if np.any(screen[r] == UNSET)]
         raise RuntimeError(
             f"the screen's pass is not complete in chunks {bad[:10]}; run `sweep repair {store}`"
         )
-    decided = _read(g, "decided_by", grid, UNSET)
-    done = _read(g, DONE, grid, 0)
+    decided = read_whole(g, "decided_by", grid, UNSET)
+    done = read_whole(g, DONE, grid, 0)
     known = decided == FULL
-    full = np.where(known, _read(g, "success", grid, 0), UNSET).astype(np.uint8)
+    full = np.where(known, read_whole(g, "success", grid, 0), UNSET).astype(np.uint8)
     rule = Rule.from_config(cfg, grid)
     coarse_seeds = _CoarseSeeds(g, cfg, grid, known, screen) if coarse else None
     untrusted = coarse_seeds.pilot.copy() if coarse else rule.seed(screen)
@@ -582,7 +539,7 @@ def full_pass(
         report.certified = int(np.count_nonzero(certified == 1))
         report.unsettled = int(np.count_nonzero(certified == 0))
         report.errors = coarse_seeds.errors
-        stored_cert = _read(g, "step_certified", grid, UNSET)
+        stored_cert = read_whole(g, "step_certified", grid, UNSET)
 
     def final_blocks(region) -> dict[str, np.ndarray]:
         values = {k: v[region] for k, v in blocks.items()}

@@ -8,14 +8,9 @@ from pathlib import Path
 
 import numpy as np
 
-from ..store import DONE, Grid, open_group, read_chunks
-from .confirm import FULL
-
-UNSET = 255
-
-
-def _read(g, name: str, grid: Grid, fill) -> np.ndarray:
-    return read_chunks(g[name], grid, fill)[0]
+from ..store import DONE, Grid, open_group
+from .confirm import FULL, UNSET
+from .screen import read_whole
 
 
 def screen_name(g) -> str:
@@ -27,9 +22,9 @@ def status_lines(g, grid: Grid, done: np.ndarray) -> list[str]:
     """The multi-fidelity lines of `sweep status`: progress of each pass and how often the
     full model changed the screen's verdict (coarse screen: certified and unsettled points)."""
     coarse = screen_name(g) == "coarse"
-    screen = _read(g, "success_screen" if coarse else "success_averaged", grid, UNSET)
-    decided = _read(g, "decided_by", grid, UNSET)
-    success = _read(g, "success", grid, 0)
+    screen = read_whole(g, "success_screen" if coarse else "success_averaged", grid, UNSET)
+    decided = read_whole(g, "decided_by", grid, UNSET)
+    success = read_whole(g, "success", grid, 0)
     n = screen.size
     n_screen = int(np.count_nonzero(screen != UNSET))
     full = decided == FULL
@@ -51,7 +46,7 @@ def status_lines(g, grid: Grid, done: np.ndarray) -> list[str]:
         errors = _margin_errors(g, grid, decided)
         if errors is not None:
             lines.append(f"trust rule       {errors.line()}")
-        cert = _read(g, "step_certified", grid, UNSET)
+        cert = read_whole(g, "step_certified", grid, UNSET)
         n_cert = int(np.count_nonzero(cert == 1))
         n_uns = int(np.count_nonzero(cert == 0))
         lines.append(
@@ -69,17 +64,13 @@ def _margin_errors(g, grid: Grid, decided: np.ndarray):
     import tomllib
 
     from ..config import config_from_dict
-    from .screen import MARGIN_INPUTS, MARGINS, MarginErrors, margins, pilot_mask
+    from .screen import MarginErrors, pilot_mask, screen_margins, stored_margins
 
     try:
         cfg = config_from_dict(tomllib.loads(g.attrs["config"]))
         pilot = pilot_mask(grid.shape, cfg.multifidelity.pilot_fraction) & (decided == FULL)
-        E0 = np.broadcast_to(
-            grid.coords["E0"].reshape([-1 if d == "E0" else 1 for d in grid.dims]), grid.shape
-        )
-        stored = {n: _read(g, n, grid, np.nan)[pilot] for n in MARGIN_INPUTS}
-        fine = margins(stored, E0[pilot], cfg)
-        screen = {k: _read(g, f"margin_{k}", grid, np.nan)[pilot] for k in MARGINS}
+        fine = stored_margins(g, grid, cfg, pilot)
+        screen = {k: v[pilot] for k, v in screen_margins(g, grid).items()}
         return MarginErrors.measure(screen, fine, cfg.multifidelity.margin_quantile)
     except Exception:  # an older or damaged store: the other lines still say what it holds
         return None
@@ -90,10 +81,10 @@ def saved_line(store: Path, grid: Grid) -> str:
     try:
         g = open_group(store)
         coarse = screen_name(g) == "coarse"
-        screen = _read(g, "success_screen" if coarse else "success_averaged", grid, UNSET)
+        screen = read_whole(g, "success_screen" if coarse else "success_averaged", grid, UNSET)
         n_screen = sum(bool(np.all(screen[r] != UNSET)) for _, r in grid.iter_regions())
-        n_full = int(np.count_nonzero(_read(g, "decided_by", grid, UNSET) == FULL))
-        done = _read(g, DONE, grid, 0)
+        n_full = int(np.count_nonzero(read_whole(g, "decided_by", grid, UNSET) == FULL))
+        done = read_whole(g, DONE, grid, 0)
         n_done = sum(bool(np.all(done[r] == 1)) for _, r in grid.iter_regions())
     except Exception:
         coarse, n_screen, n_full, n_done = False, 0, 0, 0

@@ -31,6 +31,7 @@ from dataclasses import dataclass
 import numpy as np
 
 from ..config import Config
+from ..store import Grid, read_chunks
 
 #: the margins of a verdict (module docstring), in the order the rule reads them
 MARGINS = ("reach", "hold", "floor", "time")
@@ -74,6 +75,31 @@ def margins(metrics: dict[str, np.ndarray], E0: np.ndarray, cfg: Config) -> dict
         "floor": np.where(lost, floor, nan),
         "time": np.where(reached & ok, cfg.integrator.t_end - t_reach, nan),
     }
+
+
+def read_whole(g, name: str, grid: Grid, fill) -> np.ndarray:
+    """A whole variable of the store group ``g``; chunks that cannot be read (damage) as
+    ``fill``."""
+    return read_chunks(g[name], grid, fill)[0]
+
+
+def grid_E0(grid: Grid) -> np.ndarray:
+    """Each grid point's E0 (rad^2 s^-2), broadcast over the grid's shape."""
+    return np.broadcast_to(
+        grid.coords["E0"].reshape([-1 if d == "E0" else 1 for d in grid.dims]), grid.shape
+    )
+
+
+def screen_margins(g, grid: Grid) -> dict[str, np.ndarray]:
+    """The screen's margins as its pass stored them (``margin_<k>``), over the grid."""
+    return {k: read_whole(g, f"margin_{k}", grid, np.nan) for k in MARGINS}
+
+
+def stored_margins(g, grid: Grid, cfg: Config, where: np.ndarray) -> dict[str, np.ndarray]:
+    """The margins of the metrics the store holds at the points ``where`` (bool over the
+    grid; the full model's there once it decided them), 1-D in C order of ``where``."""
+    stored = {n: read_whole(g, n, grid, np.nan)[where] for n in MARGIN_INPUTS}
+    return margins(stored, grid_E0(grid)[where], cfg)
 
 
 def judged(m: dict[str, np.ndarray]) -> np.ndarray:
@@ -149,7 +175,11 @@ __all__ = [
     "MARGIN_NAMES",
     "MARGIN_UNITS",
     "MarginErrors",
+    "grid_E0",
     "judged",
     "margins",
     "pilot_mask",
+    "read_whole",
+    "screen_margins",
+    "stored_margins",
 ]

@@ -117,6 +117,23 @@ def wait_group_gone(pgid: int, timeout: float = 30) -> None:
     raise AssertionError(f"processes of group {pgid} outlived their run")
 
 
+def sigkill_when(proc, predicate, timeout: float, what: str, before_kill=None) -> None:
+    """Wait for ``predicate`` while ``proc`` (``start_sweep``) runs, call ``before_kill``, then
+    SIGKILL its process group; the process is reaped and its group gone whatever happens."""
+    try:
+        wait_for(predicate, timeout, what, proc)
+        if before_kill is not None:
+            before_kill()
+        assert proc.poll() is None, "the run ended before it was killed"
+        os.killpg(proc.pid, signal.SIGKILL)
+    finally:
+        if proc.poll() is None:
+            os.killpg(proc.pid, signal.SIGKILL)
+        proc.wait(timeout=60)
+        proc.log.close()
+    wait_group_gone(proc.pid)
+
+
 def snapshot(path: Path) -> dict[str, tuple[int, int, str]]:
     """Every file under ``path``: size, mtime (ns) and content hash."""
     out = {}

@@ -15,7 +15,6 @@ still under way, `check_resume` on the resume's output.
 from __future__ import annotations
 
 import json
-import os
 import re
 import shutil
 import signal
@@ -26,7 +25,7 @@ from pathlib import Path
 import numpy as np
 import xarray as xr
 
-from tests._cli import FAULTS, env, snapshot, start_sweep, sweep, wait_for, wait_group_gone
+from tests._cli import FAULTS, env, sigkill_when, snapshot, start_sweep, sweep
 
 
 @dataclass(frozen=True)
@@ -116,22 +115,13 @@ class StoreContract:
         proc = start_sweep(
             *args, "--workers=1", cwd=case.folder, log=tmp_path / "killed.log", extra_env=slow
         )
-        try:
-            wait_for(
-                lambda: chunk_files(store, case.progress) >= self.kill_after,
-                240,
-                f"{self.kill_after} commits of {case.progress}",
-                proc,
-            )
-            self.while_running(case, store, proc)
-            assert proc.poll() is None, "the run ended before it was killed"
-            os.killpg(proc.pid, signal.SIGKILL)
-        finally:
-            if proc.poll() is None:
-                os.killpg(proc.pid, signal.SIGKILL)
-            proc.wait(timeout=60)
-            proc.log.close()
-        wait_group_gone(proc.pid)
+        sigkill_when(
+            proc,
+            lambda: chunk_files(store, case.progress) >= self.kill_after,
+            240,
+            f"{self.kill_after} commits of {case.progress}",
+            before_kill=lambda: self.while_running(case, store, proc),
+        )
         assert proc.returncode == -signal.SIGKILL
         committed = chunk_files(store, case.progress)
         self.check_partial(case, store, committed)

@@ -165,11 +165,9 @@ def test_certify_killed_between_checkpoints_resumes_to_the_undisturbed_annotatio
     complete = false; the same command keeps those points, computes the others, and the
     annotation equals an undisturbed certification's, value for value."""
     import json
-    import os
     import shutil
-    import signal
 
-    from tests._cli import FAULTS, env, start_sweep, wait_for, wait_group_gone
+    from tests._cli import FAULTS, env, sigkill_when, start_sweep
 
     store, _ = converged  # certified whole already: that earlier annotation is replaced
     killed, undisturbed = tmp_path / "killed.zarr", tmp_path / "undisturbed.zarr"
@@ -192,16 +190,7 @@ def test_certify_killed_between_checkpoints_resumes_to_the_undisturbed_annotatio
     )
     args = ("certify", killed, "--checkpoint-s", "0", "--workers", "1")
     proc = start_sweep(*args, cwd=work, log=tmp_path / "killed.log", extra_env=slow)
-    try:
-        wait_for(partial, 240, "the first round's annotation", proc)
-        assert proc.poll() is None, "certify ended before it was killed"
-        os.killpg(proc.pid, signal.SIGKILL)
-    finally:
-        if proc.poll() is None:
-            os.killpg(proc.pid, signal.SIGKILL)
-        proc.wait(timeout=60)
-        proc.log.close()
-    wait_group_gone(proc.pid)
+    sigkill_when(proc, partial, 240, "the first round's annotation")
     left = xr.open_zarr(killed, mask_and_scale=False)["certified"].values
     assert 0 < int((left != 255).sum()) < left.size, "the kill did not land between rounds"
     r = sweep_cli("status", killed, cwd=work)

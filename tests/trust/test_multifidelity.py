@@ -7,10 +7,8 @@ from __future__ import annotations
 
 import json
 import math
-import os
 import re
 import shutil
-import signal
 from pathlib import Path
 
 import numpy as np
@@ -25,10 +23,10 @@ from sweep.engine.records import Records, pack
 from sweep.store import Grid, chunk_file
 from sweep.trust.entropy import basin_entropy
 from sweep.trust.multifidelity import FULL, Rule
-from tests._cli import FAULTS, env, start_sweep, wait_for, wait_group_gone
+from tests._cli import FAULTS, env, sigkill_when, start_sweep
 from tests._cli import sweep as sweep_cli
 from tests._configs import small_sweep
-from tests._contract import Case, StoreContract, assert_same_store, chunk_files
+from tests._contract import Case, StoreContract, assert_same_store, chunk_files, values_of
 
 #: the averaged screen (the coarse one: tests/trust/test_coarse_screen.py)
 CONFIG = small_sweep(
@@ -57,13 +55,12 @@ def stores(work, client) -> dict[str, Path]:
     return out
 
 
-def _data(store: Path) -> dict[str, np.ndarray]:
-    ds = xr.open_zarr(store, mask_and_scale=False)
-    return {v: ds[v].values for v in ds.data_vars}
-
-
 def test_full_values_where_the_full_model_ran_and_labels_on_99_percent(stores):
-    mf, full, avg = _data(stores["multifidelity"]), _data(stores["full"]), _data(stores["averaged"])
+    mf, full, avg = (
+        values_of(stores["multifidelity"]),
+        values_of(stores["full"]),
+        values_of(stores["averaged"]),
+    )
     by_full = mf["decided_by"] == FULL
     assert set(np.unique(mf["decided_by"])) == {0, 1} and np.all(mf["done"] == 1)
     assert 0 < by_full.mean() < 0.6
@@ -81,7 +78,7 @@ def test_full_values_where_the_full_model_ran_and_labels_on_99_percent(stores):
 
 
 def test_untrusted_set_is_the_rules_closure(stores, work):
-    mf, full = _data(stores["multifidelity"]), _data(stores["full"])
+    mf, full = values_of(stores["multifidelity"]), values_of(stores["full"])
     cfg = load_config(work / "mf.toml")
     grid = Grid.from_config(cfg)
     rule = Rule.from_config(cfg, grid)
@@ -102,7 +99,7 @@ def test_untrusted_set_is_the_rules_closure(stores, work):
 
 
 def _same(a: Path, b: Path) -> None:
-    da, db = _data(a), _data(b)
+    da, db = values_of(a), values_of(b)
     assert set(da) == set(db)
     for v in da:
         np.testing.assert_array_equal(da[v], db[v], err_msg=v, strict=True)
@@ -135,7 +132,7 @@ def test_resume_in_the_full_pass_is_identical(stores, work, client):
     shutil.copytree(stores["multifidelity"], store)
     cfg = load_config(work / "mf.toml")
     grid = Grid.from_config(cfg)
-    mf, avg = _data(store), _data(stores["averaged"])
+    mf, avg = values_of(store), values_of(stores["averaged"])
     full_pts = mf["decided_by"] == FULL
     lost = np.zeros(grid.shape, bool)
     lost.flat[np.flatnonzero(full_pts)[::2]] = True
@@ -164,7 +161,7 @@ def test_resume_in_the_averaged_pass_is_identical(stores, work, client):
     shutil.copytree(stores["multifidelity"], store)
     cfg = load_config(work / "mf.toml")
     grid = Grid.from_config(cfg)
-    names = [v for v in _data(store) if v not in ("decided_by", "done")]
+    names = [v for v in values_of(store) if v not in ("decided_by", "done")]
     _drop(store, grid, names, (0, 7))
     _drop(store, grid, ("decided_by", "done"), grid.chunk_ids())
     report = run_sweep(cfg, store, client=client, quiet=True)
@@ -209,20 +206,11 @@ class TestMultifidelityContract(StoreContract):
         proc = start_sweep(
             *args, "--workers=1", cwd=case.folder, log=tmp_path / "killed.log", extra_env=slow
         )
-        try:
-            wait_for(lambda: chunk_files(store, "decided_by") >= 1, 240, "full commits", proc)
-            assert proc.poll() is None, "the run ended before it was killed"
-            os.killpg(proc.pid, signal.SIGKILL)
-        finally:
-            if proc.poll() is None:
-                os.killpg(proc.pid, signal.SIGKILL)
-            proc.wait(timeout=60)
-            proc.log.close()
-        wait_group_gone(proc.pid)
+        sigkill_when(proc, lambda: chunk_files(store, "decided_by") >= 1, 240, "full commits")
         assert chunk_files(store, "done") == 0, "killed after the final commits"
 
         grid = Grid.from_config(load_config(case.folder / "mf.toml"))
-        decided = _data(store)["decided_by"]
+        decided = values_of(store)["decided_by"]
         staged = [c for c, r in grid.iter_regions() if np.any(decided[r] == FULL)]
         assert staged, "no full-model point committed at the kill"
         cut = chunk_file(store, "E_end", grid.block_index(staged[0]))

@@ -412,3 +412,34 @@ def test_one_compiled_program_serves_every_step(caplog):
     e4 = np.abs(out[4e-3]["P_end"] - out[1e-3]["P_end"]).max()
     e2 = np.abs(out[2e-3]["P_end"] - out[1e-3]["P_end"]).max()
     assert e2 < e4
+
+
+def test_s_low_is_the_least_share_from_the_reach_on_along_the_saved_trajectory():
+    """kernels.SCREEN_METRICS["s_low"] (the coarse screen's hold margin is s_low - s_hold):
+    the minimum of s = -P (target 2) over every step from the first with s >= s_reach to
+    t_stop, checked against the same trajectories saved at every step; NaN where s never
+    reaches s_reach (the third lane's s_reach = 1.5). The hold is never lost and the energy
+    never stops them (s_hold = -2, e_floor = 0), so both runs cover the same steps."""
+    p = K.model_params(K.PRESETS["small"], 1e-3)
+    E0, P0 = np.array([10.0, 20.0, 10.0]), np.array([0.0, 0.5, 0.0])
+    y0 = K.state_from_epd(E0, P0, np.zeros(3), 0.0, p.Omega)
+    law = K.Controller("feedback_decay")
+    records = (*K.METRICS.values(), K.SCREEN_METRICS["s_low"])
+    spec = K.Spec(K.FULL, law, dt=1e-3, t_end=4.0, metrics=records)
+    s_reach = np.array([0.9, 0.9, 1.5])
+    th = K.Thresholds(s_reach=jnp.asarray(s_reach), s_hold=-2.0, e_floor=0.0)
+    inputs = K.Inputs(p, K.Gains(i0=0.35, eta=0.2))
+    m = K.integrate_metrics(spec, y0, inputs._replace(thresholds=th))
+    assert np.all(m["t_stop"] == 4.0)
+    dipped = 0
+    for j in range(3):
+        traj = K.integrate_trajectory(spec, y0[:, j], inputs, save=K.SaveAt(dt=1e-3))
+        s = -K.trajectory_series(spec, traj, inputs)["P"]
+        at = np.flatnonzero(s >= s_reach[j])
+        if at.size == 0:
+            assert np.isnan(m["s_low"][j]) and np.isnan(m["t_reach"][j])
+            continue
+        assert m["s_low"][j] == pytest.approx(s[at[0] :].min(), rel=1e-9, abs=1e-12)
+        dipped += s[at[0] :].min() < s[at[0]] - 0.05  # a running minimum, not s at the reach
+    assert dipped >= 1
+    assert np.isfinite(m["s_low"][:2]).all() and np.isnan(m["s_low"][2])

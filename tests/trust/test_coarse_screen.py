@@ -19,10 +19,10 @@ from sweep.engine.execute import run_sweep
 from sweep.store import Grid
 from sweep.trust.basins import axes_of, dilate, periodic_dims
 from sweep.trust.multifidelity import FULL, SCREEN
-from sweep.trust.screen import MARGINS, MarginErrors, margins, pilot_mask
+from sweep.trust.screen import MARGINS, MarginErrors, grid_E0, margins, pilot_mask
 from tests._cli import sweep as sweep_cli
 from tests._configs import small_sweep
-from tests._contract import Case, StoreContract
+from tests._contract import Case, StoreContract, values_of
 
 #: a 480-point grid over 6 s; a pilot of 30 % and the 0.9 quantile give the rule enough
 #: samples of each margin on so small a grid
@@ -62,14 +62,9 @@ def stores(work, client) -> dict[str, Path]:
     return out
 
 
-def _data(store: Path) -> dict[str, np.ndarray]:
-    ds = xr.open_zarr(store, mask_and_scale=False)
-    return {v: ds[v].values for v in ds.data_vars}
-
-
 def test_each_point_holds_the_values_of_the_model_and_step_that_decided_it(stores):
-    mf, dt, screen = _data(stores["mf"]), _data(stores["dt"]), _data(stores["screen"])
-    check = _data(stores["check"])
+    mf, dt, screen = values_of(stores["mf"]), values_of(stores["dt"]), values_of(stores["screen"])
+    check = values_of(stores["check"])
     by_full = mf["decided_by"] == FULL
     assert np.all(mf["done"] == 1) and set(np.unique(mf["decided_by"])) == {SCREEN, FULL}
     assert 0 < by_full.mean() < 0.8
@@ -92,7 +87,7 @@ def test_each_point_holds_the_values_of_the_model_and_step_that_decided_it(store
 
 
 def test_certified_and_unsettled_points_and_status(stores, work):
-    mf = _data(stores["mf"])
+    mf = values_of(stores["mf"])
     by_full = mf["decided_by"] == FULL
     changed = by_full & (mf["success"] != mf["success_screen"])
     # unsettled exactly where the two steps disagree; every other point is certified (the
@@ -115,8 +110,8 @@ def test_wide_margins_are_never_confirmed_by_the_rule_and_never_flip(stores, wor
     is decided by the screen unless the flood reached it, and has the dt label."""
     cfg = load_config(work / "mf.toml")
     grid = Grid.from_config(cfg)
-    mf, dt = _data(stores["mf"]), _data(stores["dt"])
-    E0 = np.broadcast_to(grid.coords["E0"][:, None, None, None, None], grid.shape)
+    mf, dt = values_of(stores["mf"]), values_of(stores["dt"])
+    E0 = grid_E0(grid)
     screen_m = {k: mf[f"margin_{k}"] for k in MARGINS}
     pilot = pilot_mask(grid.shape, cfg.multifidelity.pilot_fraction)
     assert np.all(mf["decided_by"][pilot] == FULL)  # so its metrics there are the dt sweep's
@@ -248,7 +243,7 @@ def test_certify_recomputes_each_point_at_half_the_step_that_decided_it(stores, 
     ds = xr.open_zarr(store, mask_and_scale=False)
     assert int((ds["certified"].values != 255).sum()) == report.checked
     np.testing.assert_array_equal(
-        ds["step_certified"].values, _data(stores["mf"])["step_certified"]
+        ds["step_certified"].values, values_of(stores["mf"])["step_certified"]
     )
     assert report.agreement() >= 0.97
 
@@ -268,3 +263,32 @@ class TestCoarseScreenContract(StoreContract):
         return Case(
             work, ("run", "mf.toml"), stores["mf"], n, "success_screen", damaged="margin_hold"
         )
+
+
+def test_the_stored_margins_are_the_screens_distances_to_its_verdicts_thresholds(stores, work):
+    """The screen pass's margins restated from the screen's own sweep (the full model at
+    screen_dt): s = -P (target 2); not reached: s_reach - max s > 0; success: the least s
+    from t_reach on minus s_hold, >= 0; reached and lost: ln(E(t_stop) / (e_floor E0));
+    reached: t_end - t_reach in [0, t_end]; NaN wherever the verdict has no such margin."""
+    cfg = load_config(work / "mf.toml")
+    grid = Grid.from_config(cfg)
+    mf, sc = values_of(stores["mf"]), values_of(stores["screen"])
+    th = cfg.success
+    reached = np.isfinite(sc["t_reach"])
+    ok = sc["status"] == 0
+    success = sc["success"] == 1
+    lost = reached & ok & (sc["held"] == 0)
+    assert success.any() and lost.any() and (~reached & ok).any()
+    E0 = grid_E0(grid)
+    want = {
+        "reach": np.where(~reached & ok, th.s_reach + sc["P_min"], np.nan),
+        "floor": np.where(lost, np.log(sc["E_end"] / (th.e_floor * E0)), np.nan),
+        "time": np.where(reached & ok, cfg.integrator.t_end - sc["t_reach"], np.nan),
+    }
+    for k, v in want.items():
+        np.testing.assert_allclose(mf[f"margin_{k}"], v, rtol=1e-12, equal_nan=True, err_msg=k)
+    hold = mf["margin_hold"]
+    np.testing.assert_array_equal(np.isfinite(hold), success)
+    assert np.all(hold[success] >= 0) and np.all(mf["margin_reach"][~reached & ok] > 0)
+    t = mf["margin_time"][reached & ok]
+    assert np.all((t >= 0) & (t <= cfg.integrator.t_end))
